@@ -1,0 +1,1 @@
+"""pkmctl: control of parallel kinematic manipulators at very high accelerations."""

@@ -1,0 +1,164 @@
+"""The nonlinear adaptive Dual Mode controller, the paper's (5)–(16), with REFERENCE §6's erratum.
+
+Errors (5): ``e = q_d − q_m``, ``ė = q̇_d − q̇̂``, ``s = ė + λe``, ``q̇_r = q̇_d + λe``,
+``q̈_r = q̈_d + λė``. Law (6)–(7): ``τ = Y â + d̄·αs/(‖αs‖ + 1) + K s`` with the regressor (15)
+``Y = [[q̈_1r, 0, q̇_1r, −l cos q_1], [0, q̈_2r, q̇_2r, −l cos q_2]]`` and ``â = a_nom + θ̂``,
+``a_nom = [I_a, I_a, f_v, M_g]`` (16) — the plate mass deliberately left out, as in the paper.
+
+Adaptation with projection (8)–(11), **stable sign** (REFERENCE §6): with ``s`` as in (5) the closed
+loop is ``I ṡ + (C + f_v + K)s = −Y ã``, so the Lyapunov function (31) decreases only with
+``θ̂̇ = −σθ̂ + γ Yᵀ s``, ``σ_eq = γ θ̂ᵀ Yᵀ s / ‖θ̂‖²``, ``σ = σ_eq`` when ``‖θ̂‖ ≥ M_θ`` and
+``σ_eq ≥ 0``, else 0. The paper's printed (8) has ``−γ sᵀY``; it is available as
+``adaptation_sign = "printed"`` to demonstrate that it drives the parameters away.
+
+Discretisation: forward Euler at ``T_s``. Euler moves ``θ̂`` off the sphere ``‖θ̂‖ = M_θ`` by
+``O(T_s²)`` per step even when ``σ = σ_eq``; the update therefore ends by projecting back onto the
+ball, so ``‖θ̂‖ ≤ M_θ`` holds to rounding.
+
+The controller generalises to ``n`` joints: ``a = [I_a·1_n, f_v, M_g]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pkmctl.kernels import CONTROLLER_STEP, Component
+
+# Parameter-vector layout of dual_mode_step.
+C_LAMBDA, C_K, C_DBAR, C_ALPHA, C_MTHETA, C_GAMMA, C_TS, C_SIGN, C_L, C_ANOM = range(10)
+
+
+@dataclass(frozen=True)
+class DualMode:
+    """Dual Mode gains (Table 3).
+
+    Parameters
+    ----------
+    lambda_ : float
+        Sliding-surface slope λ, 1/s (scenario key ``lambda``).
+    K : float
+        Stabilising gain, ``K = k·1``, N·m·s/rad at the side named by ``gains_at``.
+    d_bar : float
+        Smooth variable-structure gain d̄, N·m at the side named by ``gains_at``.
+    alpha : float
+        Slope α of ``Sat(αs)``, s/rad.
+    M_theta : float
+        Radius ``M_θ`` of the projection ball of ``θ̂ = â − a_nom`` (mixed units, as in the paper).
+    gamma : float
+        Adaptation gain γ.
+    gains_at : str
+        ``"motor"`` multiplies ``K`` and ``d̄`` by the gear ratio; ``"joint"`` uses them as printed.
+    adaptation_sign : str
+        ``"stable"`` (REFERENCE §6) or ``"printed"`` (the paper's (8), unstable).
+    theta0 : tuple of float
+        Initial ``θ̂(0)``; must satisfy ``‖θ̂(0)‖ ≤ M_θ``.
+    """
+
+    lambda_: float = field(default=25.0, metadata={"key": "lambda", "min": 0.0})
+    K: float = field(default=2.0, metadata={"min": 0.0})
+    d_bar: float = field(default=2.5, metadata={"min": 0.0})
+    alpha: float = field(default=0.05, metadata={"min": 0.0})
+    M_theta: float = field(default=0.25, metadata={"min": 0.0})
+    gamma: float = field(default=0.3345, metadata={"min": 0.0})
+    gains_at: str = field(default="motor", metadata={"choices": ("motor", "joint")})
+    adaptation_sign: str = field(default="stable", metadata={"choices": ("stable", "printed")})
+    theta0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+    kind = "dual_mode"
+
+    def __post_init__(self) -> None:
+        norm = float(np.linalg.norm(self.theta0))
+        if norm > self.M_theta * (1 + 1e-12):
+            raise ValueError(f"controller.theta0 has norm {norm:.4g} > M_theta = {self.M_theta}")
+
+    def build(self, robot, Ts: float, gear_ratio: float, a_nom: np.ndarray | None = None) -> Component:
+        """The compiled controller for ``robot`` sampled at ``Ts`` s.
+
+        Parameters
+        ----------
+        robot : Par2
+            Supplies the arm length and the nominal parameters (16).
+        Ts : float
+            Sampling period, s.
+        gear_ratio : float
+            Gearbox ratio used by ``gains_at = "motor"``.
+        a_nom : ndarray, optional
+            Nominal parameters instead of the robot's ``[I_a, I_a, f_v, M_g]``.
+        """
+        n = robot.n_joints
+        a = robot.dynamics.nominal_parameters() if a_nom is None else np.asarray(a_nom, float)
+        theta0 = np.asarray(self.theta0, dtype=float)
+        if theta0.shape != (n + 2,):
+            raise ValueError(f"controller.theta0 must have {n + 2} entries, got {theta0.size}")
+        k = gear_ratio if self.gains_at == "motor" else 1.0
+        sign = 1.0 if self.adaptation_sign == "stable" else -1.0
+        head = [self.lambda_, k * self.K, k * self.d_bar, self.alpha, self.M_theta, self.gamma, Ts,
+                sign, robot.geometry.l]
+        names = tuple(f"theta_hat{i + 1}" for i in range(n + 2))
+        return Component("dual_mode", dual_mode_step, np.concatenate([head, a]), theta0, names)
+
+
+@njit(cache=True)
+def regressor_row(i, n, qdr, qddr, q, l, out):
+    """Row ``i`` of the regressor (15) into ``out`` (length ``n + 2``)."""
+    for j in range(n + 2):
+        out[j] = 0.0
+    out[i] = qddr
+    out[n] = qdr
+    out[n + 1] = -l * math.cos(q)
+
+
+@njit(cache=True)
+def project_and_integrate(theta, rho, M_theta, Ts):
+    """Euler step of ``θ̂̇ = −σθ̂ + ρ`` with the projection (10)–(11), then back onto ‖θ̂‖ ≤ M_θ."""
+    m = theta.shape[0]
+    n2 = 0.0
+    dot = 0.0
+    for j in range(m):
+        n2 += theta[j] * theta[j]
+        dot += theta[j] * rho[j]
+    sigma = 0.0
+    if n2 > 0.0 and math.sqrt(n2) >= M_theta:
+        sigma_eq = dot / n2
+        if sigma_eq >= 0.0:
+            sigma = sigma_eq
+    n2 = 0.0
+    for j in range(m):
+        theta[j] += Ts * (-sigma * theta[j] + rho[j])
+        n2 += theta[j] * theta[j]
+    norm = math.sqrt(n2)
+    if norm > M_theta:
+        for j in range(m):
+            theta[j] *= M_theta / norm
+
+
+@njit(CONTROLLER_STEP, cache=True)
+def dual_mode_step(cp, theta, q_m, vhat, ref, tau):
+    """One period of (6)–(11) with the stable adaptation sign; updates ``θ̂`` in place."""
+    n = q_m.shape[0]
+    m = n + 2
+    lam, K, dbar, alpha = cp[C_LAMBDA], cp[C_K], cp[C_DBAR], cp[C_ALPHA]
+    Mth, gamma, Ts, sign, l = cp[C_MTHETA], cp[C_GAMMA], cp[C_TS], cp[C_SIGN], cp[C_L]
+    s = np.empty(n)
+    snorm2 = 0.0
+    for i in range(n):
+        e = ref[i] - q_m[i]
+        s[i] = (ref[n + i] - vhat[i]) + lam * e
+        snorm2 += s[i] * s[i]
+    sat = alpha / (alpha * math.sqrt(snorm2) + 1.0)
+    rho = np.zeros(m)
+    row = np.empty(m)
+    for i in range(n):
+        e = ref[i] - q_m[i]
+        edot = ref[n + i] - vhat[i]
+        regressor_row(i, n, ref[n + i] + lam * e, ref[2 * n + i] + lam * edot, q_m[i], l, row)
+        ya = 0.0
+        for j in range(m):
+            ya += row[j] * (cp[C_ANOM + j] + theta[j])
+            rho[j] += sign * gamma * row[j] * s[i]
+        tau[i] = ya + dbar * sat * s[i] + K * s[i]
+    project_and_integrate(theta, rho, Mth, Ts)

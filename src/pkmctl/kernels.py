@@ -1,0 +1,67 @@
+"""The compiled interfaces every component of the closed loop implements.
+
+A component is a frozen parameter vector, an explicit state vector and a Numba-compiled ``step``
+with one of the signatures below (all arrays float64, 1-D, contiguous). The closed loop
+(:mod:`pkmctl.loop`) receives the steps as first-class function values of these exact types, so
+it is compiled once, cached on disk, and runs any combination of plant, observer and controller
+without recompiling — including ones a user writes. (Passing Numba dispatchers of arbitrary type
+instead would specialise the loop per combination and defeat the on-disk cache: measured, every
+new process recompiled it.)
+
+``PLANT_DERIV(pp, x, tau, dx)``
+    writes ``ẋ`` of the plant state ``x`` under the applied joint torque ``tau`` into ``dx``.
+``PLANT_SENSE(pp, x, y)``
+    writes the encoder-side joint positions (``y[:n]``) and their true rates (``y[n:]``, read only
+    by the oracle velocity source) into ``y``.
+``PLANT_CHECK(pp, x) -> int``
+    0 while ``x`` is a valid configuration, else a robot status code (singular, unreachable).
+``OBSERVER_STEP(op, state, q_m, tau_prev, ref, vhat)``
+    updates ``state`` with the quantized measurement ``q_m`` and the saturated torque of the previous
+    period, reading the reference row ``ref = [q_d, q̇_d, q̈_d]``; writes the velocity estimate.
+``CONTROLLER_STEP(cp, state, q_m, vhat, ref, tau)``
+    writes the commanded torque ``tau`` and advances the controller state by one period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import types
+
+_V = types.float64[::1]
+
+PLANT_DERIV = types.void(_V, _V, _V, _V)
+PLANT_SENSE = types.void(_V, _V, _V)
+PLANT_CHECK = types.int64(_V, _V)
+OBSERVER_STEP = types.void(_V, _V, _V, _V, _V, _V)
+CONTROLLER_STEP = types.void(_V, _V, _V, _V, _V, _V)
+
+
+@dataclass(frozen=True)
+class Component:
+    """A compiled step with its parameters and initial state, ready for the closed loop.
+
+    Parameters
+    ----------
+    name : str
+        What the component is, for reports (e.g. ``"dual_mode"``).
+    step : numba dispatcher
+        The compiled step, with the signature of its role.
+    params : ndarray
+        Parameter vector the step reads.
+    state0 : ndarray
+        Initial state.
+    state_names : tuple of str
+        Names of the state entries, for logs.
+    """
+
+    name: str
+    step: object
+    params: np.ndarray
+    state0: np.ndarray
+    state_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=float))
+        object.__setattr__(self, "state0", np.ascontiguousarray(self.state0, dtype=float))

@@ -1,0 +1,272 @@
+"""The sampled-data closed loop: the one place that wires plant, encoder, observer, controller.
+
+Sample semantics (also in ``docs/sample-semantics.md``). At ``t_k = k·T_s``, for k = 0 … N−1:
+
+1. the encoder samples the plant: ``q_m,k = Δ·round(q_k/Δ)`` (``Δ = 0``: ideal sensor);
+2. the observer updates with ``q_m,k`` and the saturated torque of the previous period
+   ``τ^s_{k−1}`` and returns ``q̇̂_k`` (at k = 0 the observer is not stepped: ``q̇̂_0`` is its
+   initial estimate, the known rest state); an oracle instead copies the true rates;
+3. the controller computes ``τ_k`` from ``q_m,k``, ``q̇̂_k`` and the reference row at ``t_k``;
+4. the actuator saturates it to ``±τ_max`` and applies it after ``delay`` periods; the applied torque
+   is held constant (zero-order hold) over ``[t_k, t_{k+1})``;
+5. the plant is integrated over the period with fixed-step RK4 (``substeps`` steps).
+
+Logs are at the sampling rate and hold the values at ``t_k`` (before step 5). Every component is a
+first-class compiled function of the types in :mod:`pkmctl.kernels`, so the loop is compiled once and
+cached; the per-period path contains no Python. The loop stops early when the plant state becomes
+non-finite or leaves the valid configurations, and returns when and why.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types
+
+from pkmctl.kernels import CONTROLLER_STEP, OBSERVER_STEP, PLANT_CHECK, PLANT_DERIV, PLANT_SENSE
+
+OK, NON_FINITE, INVALID_CONFIGURATION = 0, 1, 2
+
+_V = types.float64[::1]
+_M = types.float64[:, ::1]
+_I = types.int64
+LOOP_SIGNATURE = types.UniTuple(types.int64, 3)(
+    types.FunctionType(PLANT_DERIV), types.FunctionType(PLANT_SENSE),
+    types.FunctionType(PLANT_CHECK), _V, _V,
+    types.FunctionType(OBSERVER_STEP), _V, _V, _V,
+    types.FunctionType(CONTROLLER_STEP), _V, _V,
+    _M, types.float64, _I, _V, _I, types.float64, _I,
+    _M, _M, _M, _M, _M, _M,
+)
+
+
+@njit(cache=True)
+def rk4_step(deriv, pp, x, tau, h, k1, k2, k3, k4, tmp):
+    """One classical RK4 step of ``ẋ = deriv(x, τ)`` with ``τ`` held; updates ``x`` in place."""
+    nx = x.shape[0]
+    deriv(pp, x, tau, k1)
+    for j in range(nx):
+        tmp[j] = x[j] + 0.5 * h * k1[j]
+    deriv(pp, tmp, tau, k2)
+    for j in range(nx):
+        tmp[j] = x[j] + 0.5 * h * k2[j]
+    deriv(pp, tmp, tau, k3)
+    for j in range(nx):
+        tmp[j] = x[j] + h * k3[j]
+    deriv(pp, tmp, tau, k4)
+    for j in range(nx):
+        x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(LOOP_SIGNATURE, cache=True)
+def closed_loop(deriv, sense, check, pp, x0,
+                obs_step, op, ostate, vhat0,
+                ctrl_step, cp, cstate,
+                ref, Ts, substeps, tau_max, delay, delta, oracle,
+                log_x, log_qm, log_vhat, log_tau, log_ostate, log_cstate):
+    """Run ``ref.shape[0]`` sampling periods; returns ``(status, k, code)``.
+
+    ``status`` is :data:`OK`, :data:`NON_FINITE` or :data:`INVALID_CONFIGURATION` (then ``code`` is
+    the robot's status code); ``k`` is the period at which the run stopped (N when it completed).
+    ``ostate`` and ``cstate`` are advanced in place. ``log_tau`` holds the commanded torque in its
+    first n columns and the applied one in the last n.
+    """
+    n = vhat0.shape[0]
+    nx = x0.shape[0]
+    x = x0.copy()
+    y = np.empty(2 * n)
+    qm = np.empty(n)
+    vhat = vhat0.copy()
+    tau_cmd = np.empty(n)
+    tau_sat_prev = np.zeros(n)
+    buffer = np.zeros((delay + 1, n))
+    k1, k2, k3, k4, tmp = (np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx))
+    h = Ts / substeps
+    steps = ref.shape[0]
+    for k in range(steps):
+        for j in range(nx):
+            if not math.isfinite(x[j]):
+                return NON_FINITE, k, 0
+        code = check(pp, x)
+        if code != 0:
+            return INVALID_CONFIGURATION, k, code
+        sense(pp, x, y)
+        for i in range(n):
+            qm[i] = delta * math.floor(y[i] / delta + 0.5) if delta > 0.0 else y[i]
+        r = ref[k]
+        if oracle:
+            for i in range(n):
+                vhat[i] = y[n + i]
+        elif k > 0:
+            obs_step(op, ostate, qm, tau_sat_prev, r, vhat)
+        ctrl_step(cp, cstate, qm, vhat, r, tau_cmd)
+        slot = k % (delay + 1)
+        for i in range(n):
+            sat = min(max(tau_cmd[i], -tau_max[i]), tau_max[i])
+            tau_sat_prev[i] = sat
+            buffer[slot, i] = sat
+        applied = buffer[(k + 1) % (delay + 1)] if delay > 0 else buffer[slot]
+        for j in range(nx):
+            log_x[k, j] = x[j]
+        for i in range(n):
+            log_qm[k, i] = qm[i]
+            log_vhat[k, i] = vhat[i]
+            log_tau[k, i] = tau_cmd[i]
+            log_tau[k, n + i] = applied[i]
+        for j in range(ostate.shape[0]):
+            log_ostate[k, j] = ostate[j]
+        for j in range(cstate.shape[0]):
+            log_cstate[k, j] = cstate[j]
+        for _ in range(substeps):
+            rk4_step(deriv, pp, x, applied, h, k1, k2, k3, k4, tmp)
+    return OK, steps, 0
+
+
+def integrate_held(deriv, pp, x0, tau, Ts, substeps):
+    """Open-loop replay: integrate the plant over periods with the torques ``tau`` (N, n) held.
+
+    Returns the state at every sample time, shape (N, nx) — used to check the integrator against
+    SciPy and to measure the integration error of a substep count.
+    """
+    x = np.array(x0, dtype=float)
+    return _integrate_held(deriv, pp, x, np.ascontiguousarray(tau), Ts, substeps)
+
+
+@njit(cache=True)
+def _integrate_held(deriv, pp, x, tau, Ts, substeps):
+    nx = x.shape[0]
+    out = np.empty((tau.shape[0], nx))
+    k1, k2, k3, k4, tmp = (np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx))
+    h = Ts / substeps
+    for k in range(tau.shape[0]):
+        out[k] = x
+        for _ in range(substeps):
+            rk4_step(deriv, pp, x, tau[k], h, k1, k2, k3, k4, tmp)
+    return out
+
+
+_WHY = {NON_FINITE: "the plant state became non-finite"}
+
+
+def prepare(scenario):
+    """Everything the compiled loop needs for ``scenario``, built outside the per-period path.
+
+    Returns
+    -------
+    dict
+        ``robot`` (nominal), ``reference``, ``plant``, ``sense``, ``check``, ``observer``,
+        ``vhat0``, ``controller``, ``delta`` (encoder resolution, rad), ``tau_max``.
+    """
+    from pkmctl.plant import Encoder, rigid_plant
+    from pkmctl.trajectory import sample_reference
+
+    Ts = scenario.simulation.Ts
+    robot = scenario.robot.robot()
+    reference = sample_reference(scenario.trajectory, robot, Ts)
+    plant, (sense, check) = rigid_plant(robot.with_payload(scenario.plant.payload), reference.q[0])
+    gear = scenario.robot.gear_ratio
+    observer, vhat0 = scenario.observer.build(robot, Ts, reference.q[0])
+    encoder = Encoder(scenario.sensor.counts_per_rev, gear, scenario.sensor.quantize)
+    return {
+        "robot": robot, "reference": reference, "plant": plant, "sense": sense, "check": check,
+        "observer": observer, "vhat0": vhat0, "controller": scenario.controller.build(robot, Ts, gear),
+        "delta": encoder.resolution,
+        "tau_max": np.full(robot.n_joints, scenario.plant.tau_max),
+    }
+
+
+def run_compiled(scenario, parts: dict) -> dict[str, np.ndarray]:
+    """Run the compiled loop on prepared ``parts``; returns the raw logs.
+
+    Raises
+    ------
+    DivergenceError
+        When the run leaves the valid state space; says when and why.
+    """
+    from pkmctl.errors import DivergenceError
+    from pkmctl.robots.par2 import _STATUS_TEXT
+
+    ref = parts["reference"]
+    rows = ref.joint_rows()
+    N, n = rows.shape[0], parts["vhat0"].shape[0]
+    plant, obs, ctrl = parts["plant"], parts["observer"], parts["controller"]
+    logs = {
+        "x": np.zeros((N, plant.state0.size)), "q_m": np.zeros((N, n)), "qdot_hat": np.zeros((N, n)),
+        "tau_all": np.zeros((N, 2 * n)), "observer_state": np.zeros((N, obs.state0.size)),
+        "controller_state": np.zeros((N, ctrl.state0.size)),
+    }
+    status, k, code = closed_loop(
+        plant.step, parts["sense"], parts["check"], plant.params, plant.state0,
+        obs.step, obs.params, obs.state0.copy(), parts["vhat0"],
+        ctrl.step, ctrl.params, ctrl.state0.copy(),
+        rows, scenario.simulation.Ts, scenario.plant.substeps, parts["tau_max"],
+        scenario.plant.delay_samples, parts["delta"], int(scenario.observer.oracle),
+        logs["x"], logs["q_m"], logs["qdot_hat"], logs["tau_all"], logs["observer_state"],
+        logs["controller_state"])
+    if status != OK:
+        why = _WHY.get(status) or f"the robot's configuration {_STATUS_TEXT.get(code, 'is invalid')}"
+        q = logs["x"][max(k - 1, 0), :n]
+        raise DivergenceError(
+            f"run {scenario.name!r} diverged at t = {ref.t[k]:.4f} s (period {k}): {why}; last valid "
+            f"joints q = ({', '.join(f'{v:.4g}' for v in q)}) rad")
+    return logs
+
+
+def simulate(scenario) -> "Run":
+    """Simulate ``scenario`` in closed loop and return its :class:`~pkmctl.run.Run`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario (:func:`pkmctl.scenario.load_scenario`).
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    KinematicsError
+        If the reference leaves the workspace or the conditioning limit (before simulating).
+    DivergenceError
+        If the closed loop diverges (says when and why).
+    """
+    from pkmctl.run import Run
+
+    parts = prepare(scenario)
+    logs = run_compiled(scenario, parts)
+    return assemble_run(scenario, parts, logs)
+
+
+def assemble_run(scenario, parts: dict, logs: dict[str, np.ndarray]):
+    """Turn raw logs into a :class:`~pkmctl.run.Run` with task-space signals and metadata."""
+    from pkmctl.run import Run
+
+    robot, ref = parts["robot"], parts["reference"]
+    n = robot.n_joints
+    x = logs["x"]
+    q, qdot = x[:, :n], x[:, n:2 * n]
+    X_measured = robot.dgm(logs["q_m"])
+    X_true = robot.dgm(np.ascontiguousarray(q))
+    signals = {
+        "t": ref.t, "X_d": ref.X, "Xdot_d": ref.Xd, "Xddot_d": ref.Xdd,
+        "q_d": ref.q, "qdot_d": ref.qd, "qddot_d": ref.qdd,
+        "x": x, "q": q.copy(), "qdot": qdot.copy(), "q_m": logs["q_m"], "qdot_hat": logs["qdot_hat"],
+        "tau_cmd": logs["tau_all"][:, :n].copy(), "tau": logs["tau_all"][:, n:].copy(),
+        "controller_state": logs["controller_state"], "observer_state": logs["observer_state"],
+        "X_measured": X_measured, "X_true": X_true,
+        "e_X_measured": ref.X - X_measured, "e_X_true": ref.X - X_true,
+    }
+    ctrl, obs = scenario.controller, scenario.observer
+    meta = {
+        "scenario": scenario.to_dict(), "name": scenario.name,
+        "controller": parts["controller"].name, "observer": parts["observer"].name,
+        "controller_state_names": list(parts["controller"].state_names),
+        "gains_at": getattr(ctrl, "gains_at", None), "oracle_velocity": bool(obs.oracle),
+        "peak_g_requested": ref.peak_g_requested, "peak_g_sampled": ref.peak_g_sampled,
+        "peak_g_analytic": ref.peak_g_analytic, "max_condition": ref.max_condition,
+        "stop_windows": ref.stop_windows.tolist(), "encoder_resolution_rad": parts["delta"],
+        "Ts": scenario.simulation.Ts, "substeps": scenario.plant.substeps,
+    }
+    return Run(signals, meta)

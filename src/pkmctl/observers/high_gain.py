@@ -1,0 +1,112 @@
+"""High-gain velocity observer, the paper's (21) (REFERENCE §7).
+
+In the paper's error coordinates ``x_1 = q − q_d``, ``x_2 = ẋ_1``::
+
+    x̂̇_1 = x̂_2 + (α_1/ε)(x_1 − x̂_1)
+    x̂̇_2 = (α_2/ε²)(x_1 − x̂_1) − q̈_d + F̂ + Ĥ τ^s,   F̂ + Ĥτ = I⁻¹(τ − C q̇ − G − f)
+
+evaluated at ``q = x̂_1 + q_d``, ``q̇ = x̂_2 + q̇_d``. Substituting ``q̂ = x̂_1 + q_d`` and
+``q̇̂ = x̂_2 + q̇_d`` cancels every reference term exactly::
+
+    q̂̇ = q̇̂ + (α_1/ε)(q_m − q̂),   q̇̂̇ = (α_2/ε²)(q_m − q̂) + q̈_model(q̂, q̇̂, τ^s)
+
+which is what is integrated here (same observer, no need to interpolate ``q_d`` between samples).
+The estimate handed to the controller is ``q̇̂ = x̂_2 + q̇_d``.
+
+Model: the paper's **simplified** one by default (diagonal ``I_a``, no plate, gravity of the arms and
+viscous friction: (12)–(13)), or the full model (2). ``τ^s`` is the saturated torque, which prevents
+peaking. Sample semantics: at ``t_k`` the observer integrates its ODE over ``[t_{k−1}, t_k]`` with
+RK4 (``substeps`` steps), holding the newest measurement ``q_m,k`` and the torque of the previous
+period, then outputs ``q̇̂(t_k)``, optionally clipped to ``±v_max``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pkmctl.kernels import OBSERVER_STEP, Component
+from pkmctl.robots.par2 import forward_dynamics, simplified_forward_dynamics
+
+H_EPS, H_A1, H_A2, H_TS, H_SUB, H_VMAX, H_FULL, H_ROBOT = range(8)
+
+
+@dataclass(frozen=True)
+class HighGain:
+    """High-gain observer parameters (Table 3 / Table 5).
+
+    Parameters
+    ----------
+    epsilon : float
+        ε, s.
+    alpha_1, alpha_2 : float
+        α_HGO1, α_HGO2 (dimensionless).
+    model : str
+        ``"simplified"`` (the paper's, default) or ``"full"``.
+    substeps : int
+        RK4 steps per sampling period for the observer ODE.
+    v_max : float
+        Clip the estimate to ``±v_max`` rad/s; 0 disables.
+    """
+
+    epsilon: float = field(default=0.002, metadata={"min": 0.0})
+    alpha_1: float = field(default=1.0, metadata={"min": 0.0})
+    alpha_2: float = field(default=1.0, metadata={"min": 0.0})
+    model: str = field(default="simplified", metadata={"choices": ("simplified", "full")})
+    substeps: int = field(default=4, metadata={"min": 1, "max": 1000})
+    v_max: float = field(default=0.0, metadata={"min": 0.0})
+
+    kind = "high_gain"
+    oracle = False
+
+    def build(self, robot, Ts: float, q0: np.ndarray) -> tuple[Component, np.ndarray]:
+        """The compiled observer, starting at rest at ``q0`` rad; returns it and ``q̇̂(0)``."""
+        head = [self.epsilon, self.alpha_1, self.alpha_2, Ts, float(self.substeps), self.v_max,
+                float(self.model == "full")]
+        params = np.concatenate([head, robot.packed()])
+        n = len(q0)
+        state0 = np.concatenate([q0, np.zeros(n)])
+        names = tuple(f"q_hat{i + 1}" for i in range(n)) + tuple(f"qdot_hat{i + 1}" for i in range(n))
+        return Component(f"high_gain ({self.model})", high_gain_step, params, state0, names), np.zeros(n)
+
+
+@njit(cache=True)
+def _hgo_rates(op, x, q_m, tau):
+    rp = op[H_ROBOT:]
+    l1, l2 = op[H_A1] / op[H_EPS], op[H_A2] / (op[H_EPS] * op[H_EPS])
+    e1, e2 = q_m[0] - x[0], q_m[1] - x[1]
+    if op[H_FULL] > 0.0:
+        a1, a2, _ = forward_dynamics(rp, x[0], x[1], x[2], x[3], tau[0], tau[1])
+    else:
+        a1, a2, _ = simplified_forward_dynamics(rp, x[0], x[1], x[2], x[3], tau[0], tau[1])
+    return x[2] + l1 * e1, x[3] + l1 * e2, l2 * e1 + a1, l2 * e2 + a2
+
+
+@njit(OBSERVER_STEP, cache=True)
+def high_gain_step(op, state, q_m, tau_prev, ref, vhat):
+    """RK4 integration of the observer over one period, then the velocity output."""
+    sub = int(op[H_SUB])
+    h = op[H_TS] / sub
+    x = state
+    k = np.empty((4, 4))
+    tmp = np.empty(4)
+    for _ in range(sub):
+        for stage in range(4):
+            if stage == 0:
+                for j in range(4):
+                    tmp[j] = x[j]
+            else:
+                c = 0.5 * h if stage < 3 else h
+                for j in range(4):
+                    tmp[j] = x[j] + c * k[stage - 1, j]
+            k[stage, 0], k[stage, 1], k[stage, 2], k[stage, 3] = _hgo_rates(op, tmp, q_m, tau_prev)
+        for j in range(4):
+            x[j] += h / 6.0 * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
+    vmax = op[H_VMAX]
+    for i in range(2):
+        v = x[2 + i]
+        if vmax > 0.0:
+            v = min(max(v, -vmax), vmax)
+        vhat[i] = v

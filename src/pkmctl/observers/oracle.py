@@ -1,0 +1,34 @@
+"""The oracle velocity source: the plant's true joint rates. **Not realizable** — for diagnostics.
+
+It breaks the rule that an observer sees only what a real one would, so the closed loop treats it
+specially: with an oracle it copies the true rates of the encoder-side coordinate into the estimate
+(see :mod:`pkmctl.loop`); the step itself does nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pkmctl.kernels import OBSERVER_STEP, Component
+
+
+@dataclass(frozen=True)
+class TrueVelocity:
+    """Oracle "observer" returning the true velocity (not realizable on a robot)."""
+
+    kind = "oracle"
+    oracle = True
+
+    def build(self, robot, Ts: float, q0: np.ndarray) -> tuple[Component, np.ndarray]:
+        """The no-op step and ``q̇̂(0) = 0``."""
+        return Component("oracle (true velocity, not realizable)", oracle_step, np.zeros(0),
+                         np.zeros(0)), np.zeros(len(q0))
+
+
+@njit(OBSERVER_STEP, cache=True)
+def oracle_step(op, state, q_m, tau_prev, ref, vhat):
+    """No-op: the loop writes the true velocity."""
+    return

@@ -1,0 +1,475 @@
+"""The Par2 parallel manipulator: geometry, kinematics and rigid dynamics.
+
+Implements REFERENCE §1–§3 and the paper's Tables 1–2 and equations (2), (12)–(13), (23)–(24):
+
+* inverse geometric model (IGM), direct geometric model (DGM);
+* the Jacobian ``J_m`` (``Ẋ = J_m q̇``), its inverse, and ``J̇_m q̇``;
+* the joint-space inertia ``I_a·1 + J_mᵀ M_tot J_m`` and the full forward dynamics (2);
+* the paper's simplified model (12)–(13) used by the Dual Mode controller and the HGO.
+
+Conventions: plane x–z, z points down, gravity ``[0, +g]``; joint angle ``q_i`` from +x towards +z;
+elbows outward. Forearm ``i`` ends at ``B_i = X ∓ (d_tp/2, 0)``, so with the equivalent pivots
+``C_i = P_i ± (d_tp/2, 0)`` the closure is ``‖X − C_i − l(cos q_i, sin q_i)‖ = L``.
+
+The numerical kernels are Numba functions on a packed parameter vector (:meth:`Par2.packed`) and on
+scalars, so that the compiled closed loop calls them without allocating. The :class:`Par2` methods
+wrap them for NumPy users, validate their input, and raise :class:`KinematicsError` naming the point
+instead of returning NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit
+
+from pkmctl.errors import KinematicsError
+
+G_EARTH = 9.81
+"""Gravitational acceleration used throughout, m/s² (REFERENCE §1)."""
+
+# Layout of the packed parameter vector used by the compiled kernels.
+P_L_ARM, P_L_FOREARM, P_C1X, P_C2X, P_I_A, P_M_TOT, P_M_G, P_F_V, P_G = range(9)
+N_PACKED = 9
+
+# Status codes of the batch kernels.
+OK, UNREACHABLE, PARALLEL_SINGULAR, SERIAL_SINGULAR = 0, 1, 2, 3
+_STATUS_TEXT = {
+    UNREACHABLE: "is outside the reachable workspace",
+    PARALLEL_SINGULAR: "is at (or beyond) a parallel singularity",
+    SERIAL_SINGULAR: "is at a serial singularity",
+}
+_SINGULAR_TOL = 1e-9
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Par2Geometry:
+    """Geometric parameters of Par2 (Table 1), in metres.
+
+    Parameters
+    ----------
+    l : float
+        Arm length ``P_i A_i``, m.
+    L : float
+        Forearm length ``A_i B_i``, m.
+    d_tp : float
+        Travelling-plate length ``B_1 B_2``, m.
+    D : float
+        Half spacing of the equivalent five-bar pivots ``C_i``, m.
+    z0 : float
+        Depth of the nominal workspace centre below the pivot axis, m.
+    x_p : float, optional
+        Abscissa of the actuated pivots ``P_i = (∓x_p, 0)``, m. Default ``D + d_tp/2`` (REFERENCE §1:
+        the paper says "defined by (D + d)" without defining d; this is the project's assumption).
+    """
+
+    l: float = 0.375
+    L: float = 0.825
+    d_tp: float = 0.1
+    D: float = 0.25
+    z0: float = 0.9
+    x_p: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("l", "L", "d_tp", "z0"):
+            _positive(name, getattr(self, name))
+        _non_negative("D", self.D)
+        if self.x_p is None:
+            object.__setattr__(self, "x_p", self.D + self.d_tp / 2)
+        _positive("x_p", self.x_p)
+        if self.L <= self.l:
+            raise ValueError(f"forearm L={self.L} m must be longer than arm l={self.l} m")
+
+    @property
+    def equivalent_pivots(self) -> tuple[float, float]:
+        """Abscissas of the equivalent pivots ``C_1, C_2``, m."""
+        half = self.x_p - self.d_tp / 2
+        return -half, half
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Nominal workspace centre ``(0, z0)``, m."""
+        return np.array([0.0, self.z0])
+
+
+@dataclass(frozen=True)
+class Par2Dynamics:
+    """Dynamic parameters of Par2 (Table 2).
+
+    Parameters
+    ----------
+    I_mot : float
+        Motor (rotor and gearbox) inertia seen at the joint, kg·m².
+    I_arm : float
+        Arm inertia about its pivot, kg·m². As in the paper's (2), it is taken to include the rotation
+        of the half forearm lumped at the elbow.
+    M_arm : float
+        Arm mass, kg.
+    M_forearm : float
+        Forearm mass, kg (Table 2 prints "kg.m²": a typo).
+    M_tp : float
+        Travelling-plate mass including the payload, kg.
+    f_v : float
+        Viscous friction coefficient, N·m·s/rad.
+    g : float
+        Gravitational acceleration, m/s².
+    n_chains : int
+        Number of kinematic chains (2 for Par2).
+    """
+
+    I_mot: float = 0.19
+    I_arm: float = 0.019
+    M_arm: float = 0.82
+    M_forearm: float = 0.14
+    M_tp: float = 0.5
+    f_v: float = 0.8
+    g: float = G_EARTH
+    n_chains: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("I_mot", "I_arm"):
+            _non_negative(name, getattr(self, name))
+        if self.I_mot + self.I_arm <= 0:
+            raise ValueError("I_mot + I_arm must be positive")
+        for name in ("M_arm", "M_forearm", "M_tp", "f_v", "g"):
+            _non_negative(name, getattr(self, name))
+
+    @property
+    def I_a(self) -> float:
+        """Per-joint actuated inertia ``I_mot + I_arm``, kg·m²."""
+        return self.I_mot + self.I_arm
+
+    @property
+    def M_tot(self) -> float:
+        """Mass moving with the plate ``M_tp + n·M_forearm/2``, kg."""
+        return self.M_tp + self.n_chains * self.M_forearm / 2
+
+    @property
+    def M_g(self) -> float:
+        """Gravity coefficient ``g (M_arm + M_forearm)/2``, N/m·m (N)."""
+        return self.g * (self.M_arm + self.M_forearm) / 2
+
+    def nominal_parameters(self) -> np.ndarray:
+        """The Dual Mode parameter vector ``a = [I_a, I_a, f_v, M_g]`` of (16)."""
+        return np.array([self.I_a, self.I_a, self.f_v, self.M_g])
+
+
+@dataclass(frozen=True)
+class Par2:
+    """The Par2 robot: geometry, dynamics and the kinematic/dynamic models built on them.
+
+    Parameters
+    ----------
+    geometry : Par2Geometry
+        Table 1.
+    dynamics : Par2Dynamics
+        Table 2.
+    """
+
+    geometry: Par2Geometry = field(default_factory=Par2Geometry)
+    dynamics: Par2Dynamics = field(default_factory=Par2Dynamics)
+
+    n_joints = 2
+
+    def with_payload(self, payload: float) -> Par2:
+        """Return a copy with ``payload`` kg added to the plate mass ``M_tp``."""
+        _non_negative("payload", payload)
+        return replace(self, dynamics=replace(self.dynamics, M_tp=self.dynamics.M_tp + payload))
+
+    def packed(self) -> np.ndarray:
+        """Parameters as the float64 vector the compiled kernels read."""
+        geo, dyn = self.geometry, self.dynamics
+        c1, c2 = geo.equivalent_pivots
+        p = np.zeros(N_PACKED)
+        p[P_L_ARM], p[P_L_FOREARM], p[P_C1X], p[P_C2X] = geo.l, geo.L, c1, c2
+        p[P_I_A], p[P_M_TOT], p[P_M_G], p[P_F_V], p[P_G] = (
+            dyn.I_a, dyn.M_tot, dyn.M_g, dyn.f_v, dyn.g)
+        return p
+
+    # -- kinematics -------------------------------------------------------------------------
+    def igm(self, X: np.ndarray) -> np.ndarray:
+        """Inverse geometric model ``q = IGM(X)``.
+
+        Parameters
+        ----------
+        X : array_like, shape (2,) or (N, 2)
+            Plate position(s) ``(x, z)``, m.
+
+        Returns
+        -------
+        ndarray, same shape
+            Joint angles, rad.
+
+        Raises
+        ------
+        KinematicsError
+            If a point is unreachable or singular; the message names it.
+        """
+        X, single = _as_points(X, "X")
+        Q = np.empty_like(X)
+        status = igm_batch(self.packed(), X, Q)
+        _raise_on_status(status, X, "point X = ({:.6g}, {:.6g}) m")
+        return Q[0] if single else Q
+
+    def dgm(self, q: np.ndarray) -> np.ndarray:
+        """Direct geometric model ``X = DGM(q)``, working mode with the plate below the elbows.
+
+        Parameters
+        ----------
+        q : array_like, shape (2,) or (N, 2)
+            Joint angles, rad.
+
+        Returns
+        -------
+        ndarray, same shape
+            Plate position(s), m.
+        """
+        q, single = _as_points(q, "q")
+        X = np.empty_like(q)
+        status = dgm_batch(self.packed(), q, X)
+        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
+        return X[0] if single else X
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Kinematic Jacobian ``J_m`` with ``Ẋ = J_m q̇``, m/rad; shape (2, 2) or (N, 2, 2)."""
+        q, single = _as_points(q, "q")
+        J = np.empty((q.shape[0], 2, 2))
+        status = jacobian_batch(self.packed(), q, J, False)
+        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
+        return J[0] if single else J
+
+    def jacobian_inverse(self, q: np.ndarray) -> np.ndarray:
+        """Inverse Jacobian ``J_m⁻¹ = B⁻¹A``, rad/m; shape (2, 2) or (N, 2, 2)."""
+        q, single = _as_points(q, "q")
+        J = np.empty((q.shape[0], 2, 2))
+        status = jacobian_batch(self.packed(), q, J, True)
+        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
+        return J[0] if single else J
+
+    def jdot_qdot(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """The Cartesian acceleration term ``J̇_m q̇``, m/s², for joint rates ``qdot`` rad/s."""
+        q, single = _as_points(q, "q")
+        qdot, _ = _as_points(qdot, "qdot")
+        out = np.empty_like(q)
+        status = jdot_qdot_batch(self.packed(), q, qdot, out)
+        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
+        return out[0] if single else out
+
+    def inertia(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia ``I_a·1 + J_mᵀ M_tot J_m``, kg·m²; shape (2, 2) or (N, 2, 2)."""
+        J = self.jacobian(q)
+        Ia, Mt = self.dynamics.I_a, self.dynamics.M_tot
+        return Ia * np.eye(2) + Mt * np.swapaxes(J, -1, -2) @ J
+
+    def forward_dynamics(self, q: np.ndarray, qdot: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations of the full model (2), rad/s², for torques ``tau`` N·m."""
+        q = np.asarray(q, dtype=float)
+        qdot = np.asarray(qdot, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        _as_points(q, "q")
+        a1, a2, status = forward_dynamics(
+            self.packed(), q[0], q[1], qdot[0], qdot[1], tau[0], tau[1])
+        _raise_on_status(np.array([status]), q[None, :], "configuration q = ({:.6g}, {:.6g}) rad")
+        return np.array([a1, a2])
+
+    def energy(self, q: np.ndarray, qdot: np.ndarray) -> float:
+        """Total mechanical energy (kinetic + potential, z down), J."""
+        q = np.asarray(q, dtype=float)
+        qdot = np.asarray(qdot, dtype=float)
+        dyn = self.dynamics
+        X = self.dgm(q)
+        Xdot = self.jacobian(q) @ qdot
+        kinetic = 0.5 * dyn.I_a * qdot @ qdot + 0.5 * dyn.M_tot * Xdot @ Xdot
+        potential = -dyn.M_g * self.geometry.l * np.sum(np.sin(q)) - dyn.M_tot * dyn.g * X[1]
+        return float(kinetic + potential)
+
+    def condition_number(self, q: np.ndarray) -> np.ndarray:
+        """2-norm condition number of ``J_m`` at ``q`` (scalar or shape (N,))."""
+        return np.linalg.cond(self.jacobian(q))
+
+
+def _as_points(a: np.ndarray, name: str) -> tuple[np.ndarray, bool]:
+    arr = np.ascontiguousarray(a, dtype=float)
+    single = arr.ndim == 1
+    arr2 = arr.reshape(1, -1) if single else arr
+    if arr2.ndim != 2 or arr2.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (2,) or (N, 2), got {np.shape(a)}")
+    if not np.all(np.isfinite(arr2)):
+        raise ValueError(f"{name} contains non-finite values")
+    return arr2, single
+
+
+def _raise_on_status(status: np.ndarray, points: np.ndarray, fmt: str) -> None:
+    bad = np.flatnonzero(status != OK)
+    if bad.size:
+        i = bad[0]
+        raise KinematicsError(f"{fmt.format(*points[i])} {_STATUS_TEXT[int(status[i])]}", index=int(i))
+
+
+# -- compiled kernels (scalar, allocation-free) -------------------------------------------------
+
+
+@njit(cache=True)
+def igm_point(p, x, z):
+    """IGM of one point: ``(q1, q2, status)`` with elbows outward (σ = +1, −1)."""
+    l, L = p[P_L_ARM], p[P_L_FOREARM]
+    q = [0.0, 0.0]
+    for i in range(2):
+        a = x - (p[P_C1X] if i == 0 else p[P_C2X])
+        r = math.sqrt(a * a + z * z)
+        if r < L - l or r > L + l or r == 0.0:
+            return 0.0, 0.0, UNREACHABLE
+        k = (a * a + z * z + l * l - L * L) / (2.0 * l)
+        c = k / r
+        if c >= 1.0 - _SINGULAR_TOL or c <= -1.0 + _SINGULAR_TOL:
+            return 0.0, 0.0, SERIAL_SINGULAR
+        sigma = 1.0 if i == 0 else -1.0
+        q[i] = math.atan2(z, a) + sigma * math.acos(c)
+    return q[0], q[1], OK
+
+
+@njit(cache=True)
+def dgm_point(p, q1, q2):
+    """DGM of one configuration: ``(x, z, status)``."""
+    l, L = p[P_L_ARM], p[P_L_FOREARM]
+    a1x = p[P_C1X] + l * math.cos(q1)
+    a1z = l * math.sin(q1)
+    a2x = p[P_C2X] + l * math.cos(q2)
+    a2z = l * math.sin(q2)
+    ex, ez = a2x - a1x, a2z - a1z
+    dist = math.sqrt(ex * ex + ez * ez)
+    h = 0.5 * dist
+    if h >= L * (1.0 - _SINGULAR_TOL) or dist == 0.0:
+        return 0.0, 0.0, PARALLEL_SINGULAR
+    nx, nz = -ez / dist, ex / dist
+    if nz < 0.0:
+        nx, nz = -nx, -nz
+    s = math.sqrt(L * L - h * h)
+    return 0.5 * (a1x + a2x) + s * nx, 0.5 * (a1z + a2z) + s * nz, OK
+
+
+@njit(cache=True)
+def forearm_terms(p, q1, q2, x, z):
+    """Forearm vectors ``u_i`` and ``b_i = u_iᵀ v_i``: ``(u1x, u1z, u2x, u2z, b1, b2, detA)``."""
+    l = p[P_L_ARM]
+    c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
+    u1x, u1z = x - p[P_C1X] - l * c1, z - l * s1
+    u2x, u2z = x - p[P_C2X] - l * c2, z - l * s2
+    b1 = l * (-u1x * s1 + u1z * c1)
+    b2 = l * (-u2x * s2 + u2z * c2)
+    return u1x, u1z, u2x, u2z, b1, b2, u1x * u2z - u1z * u2x
+
+
+@njit(cache=True)
+def kinematics_point(p, q1, q2, d1, d2):
+    """Position, Jacobian and ``J̇q̇`` at one state.
+
+    Returns ``(x, z, J00, J01, J10, J11, jx, jz, status)`` with ``(jx, jz) = J̇_m q̇``.
+    """
+    x, z, st = dgm_point(p, q1, q2)
+    if st != OK:
+        return x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, st
+    u1x, u1z, u2x, u2z, b1, b2, det = forearm_terms(p, q1, q2, x, z)
+    scale = p[P_L_FOREARM] * p[P_L_FOREARM]
+    if abs(det) < _SINGULAR_TOL * scale:
+        return x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, PARALLEL_SINGULAR
+    if abs(b1) < _SINGULAR_TOL * scale or abs(b2) < _SINGULAR_TOL * scale:
+        return x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, SERIAL_SINGULAR
+    inv = 1.0 / det
+    J00, J01 = u2z * b1 * inv, -u1z * b2 * inv
+    J10, J11 = -u2x * b1 * inv, u1x * b2 * inv
+    xd = J00 * d1 + J01 * d2
+    zd = J10 * d1 + J11 * d2
+    l = p[P_L_ARM]
+    c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
+    # c_i = (u_iᵀ w_i) q̇_i² + ‖Ẋ − v_i q̇_i‖²,  J̇q̇ = −A⁻¹ c
+    r1x, r1z = xd + l * s1 * d1, zd - l * c1 * d1
+    r2x, r2z = xd + l * s2 * d2, zd - l * c2 * d2
+    k1 = l * (u1x * c1 + u1z * s1) * d1 * d1 + r1x * r1x + r1z * r1z
+    k2 = l * (u2x * c2 + u2z * s2) * d2 * d2 + r2x * r2x + r2z * r2z
+    jx = -(u2z * k1 - u1z * k2) * inv
+    jz = -(-u2x * k1 + u1x * k2) * inv
+    return x, z, J00, J01, J10, J11, jx, jz, OK
+
+
+@njit(cache=True)
+def forward_dynamics(p, q1, q2, d1, d2, t1, t2):
+    """Full-model joint accelerations (2) at one state: ``(q̈1, q̈2, status)``, rad/s²."""
+    x, z, J00, J01, J10, J11, jx, jz, st = kinematics_point(p, q1, q2, d1, d2)
+    if st != OK:
+        return math.nan, math.nan, st
+    Ia, Mt, Mg, fv, g = p[P_I_A], p[P_M_TOT], p[P_M_G], p[P_F_V], p[P_G]
+    l = p[P_L_ARM]
+    m00 = Ia + Mt * (J00 * J00 + J10 * J10)
+    m01 = Mt * (J00 * J01 + J10 * J11)
+    m11 = Ia + Mt * (J01 * J01 + J11 * J11)
+    fx, fz = Mt * jx, Mt * (jz - g)
+    r1 = t1 + Mg * l * math.cos(q1) - (J00 * fx + J10 * fz) - fv * d1
+    r2 = t2 + Mg * l * math.cos(q2) - (J01 * fx + J11 * fz) - fv * d2
+    det = m00 * m11 - m01 * m01
+    a1 = (m11 * r1 - m01 * r2) / det
+    a2 = (m00 * r2 - m01 * r1) / det
+    return a1, a2, OK
+
+
+@njit(cache=True)
+def simplified_forward_dynamics(p, q1, q2, d1, d2, t1, t2):
+    """Accelerations of the simplified model (12)–(13): diagonal ``I_a``, no plate, no Coriolis."""
+    Ia, Mg, fv, l = p[P_I_A], p[P_M_G], p[P_F_V], p[P_L_ARM]
+    a1 = (t1 + Mg * l * math.cos(q1) - fv * d1) / Ia
+    a2 = (t2 + Mg * l * math.cos(q2) - fv * d2) / Ia
+    return a1, a2, OK
+
+
+@njit(cache=True)
+def igm_batch(p, X, Q):
+    """IGM of every row of ``X`` into ``Q``; returns the status of each row."""
+    status = np.zeros(X.shape[0], dtype=np.int64)
+    for k in range(X.shape[0]):
+        Q[k, 0], Q[k, 1], status[k] = igm_point(p, X[k, 0], X[k, 1])
+    return status
+
+
+@njit(cache=True)
+def dgm_batch(p, Q, X):
+    """DGM of every row of ``Q`` into ``X``; returns the status of each row."""
+    status = np.zeros(Q.shape[0], dtype=np.int64)
+    for k in range(Q.shape[0]):
+        X[k, 0], X[k, 1], status[k] = dgm_point(p, Q[k, 0], Q[k, 1])
+    return status
+
+
+@njit(cache=True)
+def jacobian_batch(p, Q, J, inverse):
+    """``J_m`` (or ``J_m⁻¹`` if ``inverse``) at every row of ``Q`` into ``J`` (N, 2, 2)."""
+    status = np.zeros(Q.shape[0], dtype=np.int64)
+    for k in range(Q.shape[0]):
+        _, _, a, b, c, d, _, _, st = kinematics_point(p, Q[k, 0], Q[k, 1], 0.0, 0.0)
+        status[k] = st
+        if inverse and st == OK:
+            det = a * d - b * c
+            a, b, c, d = d / det, -b / det, -c / det, a / det
+        J[k, 0, 0], J[k, 0, 1], J[k, 1, 0], J[k, 1, 1] = a, b, c, d
+    return status
+
+
+@njit(cache=True)
+def jdot_qdot_batch(p, Q, Qd, out):
+    """``J̇_m q̇`` at every row of ``Q, Qd`` into ``out``."""
+    status = np.zeros(Q.shape[0], dtype=np.int64)
+    for k in range(Q.shape[0]):
+        r = kinematics_point(p, Q[k, 0], Q[k, 1], Qd[k, 0], Qd[k, 1])
+        out[k, 0], out[k, 1], status[k] = r[6], r[7], r[8]
+    return status

@@ -1,0 +1,231 @@
+"""Pick-and-place references along a straight Cartesian segment (REFERENCE §5, paper §3 and §6.1).
+
+A cycle is go (``motion_time``), dwell, return, dwell; the stop-point windows, where Table 4 measures
+the error, are the first ``stop_window`` seconds of each dwell. Two ways to fix the motion:
+
+* ``mode = "fixed_time"`` (default): the motion time is given and the peak acceleration sets the
+  stroke, ``S = a_max T²/c`` (0.53 m at 20 G for the quintic with T = 0.125 s);
+* ``mode = "fixed_stroke"``: the stroke is given and the peak acceleration sets the motion time,
+  ``T = √(S c / a_max)``.
+
+The segment is centred on ``centre`` along the direction ``direction_deg`` (0° = +x).
+Joint references follow REFERENCE §2: ``q_d = IGM(X_d)``, ``q̇_d = J_m⁻¹ Ẋ_d``,
+``q̈_d = J_m⁻¹(Ẍ_d − J̇_m q̇_d)``. The whole path is checked for reachability and conditioning before
+anything is simulated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pkmctl.errors import KinematicsError, ScenarioError
+from pkmctl.robots.par2 import G_EARTH
+from pkmctl.trajectory.profiles import Profile
+
+
+@dataclass(frozen=True)
+class PickAndPlace:
+    """Parameters of a cyclic pick-and-place reference.
+
+    Parameters
+    ----------
+    peak_g : float
+        Peak Cartesian acceleration magnitude, in G (1 G = 9.81 m/s²).
+    profile : str
+        ``"quintic"``, ``"septic"`` or ``"cycloidal"``.
+    mode : str
+        ``"fixed_time"`` or ``"fixed_stroke"``.
+    motion_time : float
+        Duration of each go/return motion in fixed-time mode, s.
+    stroke : float
+        Segment length in fixed-stroke mode, m.
+    dwell_time : float
+        Rest at each stop point, s.
+    stop_window : float
+        Length of the stop-point window at the start of each dwell, s.
+    cycles : int
+        Number of go–dwell–return–dwell cycles.
+    centre : tuple of float
+        Midpoint of the segment ``(x, z)``, m.
+    direction_deg : float
+        Direction of the segment from the first to the second stop point, degrees from +x.
+    max_condition : float
+        Largest cond(J_m) allowed anywhere on the path.
+    """
+
+    peak_g: float = 20.0
+    profile: str = "quintic"
+    mode: str = "fixed_time"
+    motion_time: float = 0.125
+    stroke: float = 0.3
+    dwell_time: float = 0.075
+    stop_window: float = 0.05
+    cycles: int = 3
+    centre: tuple[float, float] = (0.0, 0.9)
+    direction_deg: float = 0.0
+    max_condition: float = 3.0
+
+    def __post_init__(self) -> None:
+        Profile(self.profile)
+        if self.mode not in ("fixed_time", "fixed_stroke"):
+            raise ScenarioError(f"trajectory.mode must be 'fixed_time' or 'fixed_stroke', got {self.mode!r}")
+        if self.stop_window > self.dwell_time:
+            raise ScenarioError(
+                f"trajectory.stop_window ({self.stop_window} s) exceeds trajectory.dwell_time "
+                f"({self.dwell_time} s)")
+
+    @property
+    def peak_acceleration(self) -> float:
+        """Requested peak Cartesian acceleration, m/s²."""
+        return self.peak_g * G_EARTH
+
+    @property
+    def duration(self) -> float:
+        """Motion time of one go or return, s."""
+        if self.mode == "fixed_time":
+            return self.motion_time
+        return math.sqrt(self.stroke * Profile(self.profile).peak_acceleration / self.peak_acceleration)
+
+    @property
+    def length(self) -> float:
+        """Segment length, m."""
+        if self.mode == "fixed_stroke":
+            return self.stroke
+        return self.peak_acceleration * self.motion_time**2 / Profile(self.profile).peak_acceleration
+
+    @property
+    def cycle_time(self) -> float:
+        """Duration of one cycle, s."""
+        return 2 * (self.duration + self.dwell_time)
+
+    @property
+    def total_time(self) -> float:
+        """Duration of all cycles, s."""
+        return self.cycles * self.cycle_time
+
+    def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two stop points ``X_i, X_f``, m."""
+        u = np.array([math.cos(math.radians(self.direction_deg)),
+                      math.sin(math.radians(self.direction_deg))])
+        c = np.asarray(self.centre, dtype=float)
+        return c - 0.5 * self.length * u, c + 0.5 * self.length * u
+
+    def stop_windows(self) -> np.ndarray:
+        """Stop-point windows ``[start, end]`` in s, shape (2·cycles, 2): first then second stop."""
+        T, dw = self.duration, self.dwell_time
+        out = []
+        for k in range(self.cycles):
+            t0 = k * self.cycle_time
+            out.append((t0 + T, t0 + T + self.stop_window))
+            out.append((t0 + 2 * T + dw, t0 + 2 * T + dw + self.stop_window))
+        return np.array(out)
+
+    def cartesian(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``X_d, Ẋ_d, Ẍ_d`` at times ``t`` s, each shape (N, 2), in m, m/s, m/s²."""
+        t = np.asarray(t, dtype=float)
+        Xi, Xf = self.endpoints()
+        T, dw = self.duration, self.dwell_time
+        phase = np.mod(t, self.cycle_time)
+        going = phase < T + dw
+        local = np.where(going, phase, phase - (T + dw))
+        s, ds, dds = Profile(self.profile).evaluate(local / T)
+        sign = np.where(going, 1.0, -1.0)
+        frac = np.where(going, s, 1.0 - s)
+        delta = Xf - Xi
+        X = Xi + frac[:, None] * delta
+        Xd = (sign * ds / T)[:, None] * delta
+        Xdd = (sign * dds / T**2)[:, None] * delta
+        return X, Xd, Xdd
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A sampled reference in task and joint space.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Sample times ``t_k = k·T_s``, s.
+    X, Xd, Xdd : ndarray, shape (N, 2)
+        Cartesian position, velocity, acceleration, m, m/s, m/s².
+    q, qd, qdd : ndarray, shape (N, 2)
+        Joint position, velocity, acceleration, rad, rad/s, rad/s².
+    stop_windows : ndarray, shape (M, 2)
+        Stop-point windows, s.
+    peak_g_requested : float
+        Requested peak acceleration, G.
+    peak_g_sampled : float
+        Largest ``‖Ẍ_d‖`` over the samples, G (≤ the analytic peak by sampling).
+    peak_g_analytic : float
+        Peak of the continuous profile, G (equals the requested value).
+    max_condition : float
+        Largest cond(J_m) over the samples.
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    Xd: np.ndarray
+    Xdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    stop_windows: np.ndarray
+    peak_g_requested: float
+    peak_g_sampled: float
+    peak_g_analytic: float
+    max_condition: float
+
+    def joint_rows(self) -> np.ndarray:
+        """The reference as the closed loop reads it: rows ``[q_d, q̇_d, q̈_d]``, shape (N, 3n)."""
+        return np.ascontiguousarray(np.hstack([self.q, self.qd, self.qdd]))
+
+
+def sample_reference(traj: PickAndPlace, robot, Ts: float) -> Reference:
+    """Sample ``traj`` at ``T_s`` and map it to joint space on ``robot``.
+
+    Parameters
+    ----------
+    traj : PickAndPlace
+        The reference's parameters.
+    robot : Par2
+        The robot whose IGM and Jacobian map the path.
+    Ts : float
+        Sampling period, s.
+
+    Returns
+    -------
+    Reference
+
+    Raises
+    ------
+    KinematicsError
+        If a sample is unreachable, singular, or has cond(J_m) above ``traj.max_condition``; the
+        message names the time and point.
+    """
+    n = int(round(traj.total_time / Ts))
+    t = np.arange(n) * Ts
+    X, Xd, Xdd = traj.cartesian(t)
+    try:
+        q = robot.igm(X)
+    except KinematicsError as err:
+        k = err.index or 0
+        raise KinematicsError(f"trajectory at t = {t[k]:.4f} s: {err}") from None
+    Jinv = robot.jacobian_inverse(q)
+    cond = robot.condition_number(q)
+    worst = int(np.argmax(cond))
+    if cond[worst] > traj.max_condition:
+        raise KinematicsError(
+            f"trajectory at t = {t[worst]:.4f} s: point X = ({X[worst, 0]:.4g}, {X[worst, 1]:.4g}) m has "
+            f"cond(J_m) = {cond[worst]:.3g} above trajectory.max_condition = {traj.max_condition:g}")
+    qd = np.einsum("nij,nj->ni", Jinv, Xd)
+    qdd = np.einsum("nij,nj->ni", Jinv, Xdd - robot.jdot_qdot(q, qd))
+    c = Profile(traj.profile).peak_acceleration
+    analytic = traj.length * c / traj.duration**2 / G_EARTH
+    return Reference(
+        t=t, X=X, Xd=Xd, Xdd=Xdd, q=q, qd=qd, qdd=qdd, stop_windows=traj.stop_windows(),
+        peak_g_requested=traj.peak_g,
+        peak_g_sampled=float(np.max(np.linalg.norm(Xdd, axis=1)) / G_EARTH),
+        peak_g_analytic=float(analytic), max_condition=float(cond[worst]))
