@@ -268,5 +268,6 @@ def assemble_run(scenario, parts: dict, logs: dict[str, np.ndarray]):
         "peak_g_analytic": ref.peak_g_analytic, "max_condition": ref.max_condition,
         "stop_windows": ref.stop_windows.tolist(), "encoder_resolution_rad": parts["delta"],
         "Ts": scenario.simulation.Ts, "substeps": scenario.plant.substeps,
+        "cycle_time": scenario.trajectory.cycle_time,
     }
     return Run(signals, meta)

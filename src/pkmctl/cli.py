@@ -1,0 +1,138 @@
+"""The ``pkmctl`` command: reproduce the paper, run scenarios, benchmark.
+
+Bad input (unknown key, unreachable trajectory, diverging run, bad option) prints one line on
+stderr and exits with code 2; nothing half-written is left in ``--out``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import click
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+from pkmctl.errors import PkmctlError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  rich_markup_mode=None,
+                  help="Control of parallel kinematic manipulators at very high accelerations.")
+console = Console(stderr=True)
+
+
+def _progress() -> Progress:
+    return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                    console=console, transient=False, disable=not console.is_terminal)
+
+
+@app.command()
+def reproduce(
+    experiment: Annotated[str, typer.Argument(help="Experiment to reproduce: table4 or all.")] = "all",
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
+) -> None:
+    """Reproduce the paper's experiments: tables (Markdown, CSV), metrics (JSON), figures (PNG)."""
+    from pkmctl.experiments import EXPERIMENTS
+    from pkmctl.experiments.output import staged_output
+
+    names = list(EXPERIMENTS) if experiment == "all" else [experiment]
+    for name in names:
+        if name not in EXPERIMENTS:
+            raise PkmctlError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)}, all)")
+    with staged_output(out) as stage, _progress() as bar:
+        task = bar.add_task("starting", total=None)
+        for name in names:
+            def step(desc, _task=task):
+                if desc is None:
+                    return
+                bar.update(_task, description=desc)
+                bar.advance(_task)
+            written = EXPERIMENTS[name](stage, step)
+            bar.update(task, description=f"{name}: done")
+    for path in written:
+        console.print(f"wrote {out / path.name}")
+
+
+@app.command()
+def run(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (TOML).")],
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="Override a key: section.key=value (repeatable).")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON on stdout.")] = False,
+) -> None:
+    """Run one scenario; write its signals (.npz), metrics (JSON) and scenario (TOML)."""
+    from pkmctl.experiments import figures
+    from pkmctl.experiments.output import staged_output, write_json
+    from pkmctl.loop import simulate
+    from pkmctl.scenario import load_scenario
+
+    sc = load_scenario(scenario, set_ or [])
+    result = simulate(sc)
+    metrics = result.metrics()
+    with staged_output(out) as stage:
+        result.save(stage / f"{sc.name}.npz")
+        write_json(stage / f"{sc.name}_metrics.json", metrics)
+        (stage / f"{sc.name}_scenario.toml").write_text(sc.to_toml(), encoding="utf-8")
+        figures.error_figure({sc.name: result}, stage / f"{sc.name}_errors", sc.name)
+        figures.torque_figure({sc.name: result}, stage / f"{sc.name}_torques", sc.name)
+    if json_:
+        print(json.dumps(metrics, indent=2))
+    else:
+        m = metrics["measured"]
+        console.print(f"{sc.name}: error peaks x {m['error_peaks_mm']['x']} mm, "
+                      f"z {m['error_peaks_mm']['z']} mm; results in {out}/")
+
+
+@app.command()
+def bench(
+    json_: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
+    repeats: Annotated[int, typer.Option(min=3, help="Timed runs (the median is reported).")] = 15,
+    no_compile: Annotated[bool, typer.Option(
+        "--no-compile", help="Skip the cold/warm compile-time measurement.")] = False,
+) -> None:
+    """Measure the compiled closed loop (µs per period, integration error, compile time)."""
+    from pkmctl import bench as benchmarks
+
+    with console.status("benchmarking the Table 4 DM + HGO closed loop"):
+        res = benchmarks.run(repeats=repeats, compile_check=not no_compile)
+    if json_:
+        print(json.dumps(res, indent=2))
+        return
+    console.print(f"closed loop: {res['per_period_us_median']:.2f} µs per period (median of "
+                  f"{res['repeats']}; target ≤ {res['target_per_period_us']:g}), "
+                  f"{res['loop_ms_median']:.2f} ms for {res['periods']} periods")
+    console.print(f"simulate(): {res['simulate_ms_median']:.2f} ms (reference, loop, DGM, Run)")
+    console.print(f"integration: {res['substeps']} RK4 substep(s), error "
+                  f"{res['integration_error_rad']:.2e} rad vs 256 substeps")
+    if "cold_cache_s" in res:
+        console.print(f"compile: {res['cold_cache_s']:.1f} s cold cache, {res['warm_cache_s']:.2f} s "
+                      "warm cache (fresh process, import + one simulation)")
+
+
+def main() -> None:
+    """Entry point: run the app, turning every user error into one line and exit code 2."""
+    try:
+        app(standalone_mode=False)
+    except click.exceptions.Exit as ex:
+        sys.exit(ex.exit_code)
+    except click.exceptions.Abort:
+        print("pkmctl: aborted", file=sys.stderr)
+        sys.exit(130)
+    except click.ClickException as err:
+        print(f"pkmctl: error: {err.format_message()}", file=sys.stderr)
+        sys.exit(2)
+    except PkmctlError as err:
+        print(f"pkmctl: error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("pkmctl: interrupted; nothing was written", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""Figures of runs, in the paper's style: task-space tracking, errors, torques (Figures 9, 11–13).
+
+Every axis is labelled with its unit (mm, s, N·m) and every figure has a legend. Figures are written
+as PNG (and SVG on request) with names that say what they show.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+_STYLES = ("--", "-", ":", "-.", (0, (5, 1, 1, 1)))
+
+
+def _save(fig, path: Path, svg: bool = False) -> list[Path]:
+    fig.tight_layout()
+    out = [path.with_suffix(".png")]
+    fig.savefig(out[0], dpi=130)
+    if svg:
+        out.append(path.with_suffix(".svg"))
+        fig.savefig(out[1])
+    plt.close(fig)
+    return out
+
+
+def _one_cycle(run, cycle: int = 0) -> np.ndarray:
+    """Mask of the samples of cycle number ``cycle``."""
+    t, period = run["t"], run.meta["cycle_time"]
+    return (t >= cycle * period) & (t < (cycle + 1) * period)
+
+
+def trajectory_figure(run, robot, path: Path) -> list[Path]:
+    """Figure 9: the robot in its two stop poses and the desired x–z path, mm."""
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    X = run["X_d"] * 1e3
+    geo = robot.geometry
+    for k, label in ((0, "first stop point"), (int(np.argmax(X[:, 0])), "second stop point")):
+        q = run["q_d"][k]
+        pivots = np.array([[-geo.x_p, 0.0], [geo.x_p, 0.0]])
+        elbows = pivots + geo.l * np.c_[np.cos(q), np.sin(q)]
+        plate = run["X_d"][k]
+        ends = plate + np.array([[-geo.d_tp / 2, 0.0], [geo.d_tp / 2, 0.0]])
+        for i in range(2):
+            ax1.plot(*(1e3 * np.array([pivots[i], elbows[i], ends[i]]).T), "o-", lw=2,
+                     color="C0" if k == 0 else "C1", label=label if i == 0 else None)
+        ax1.plot(*(1e3 * ends.T), "-", lw=4, color="C0" if k == 0 else "C1")
+    ax1.plot(X[:, 0], X[:, 1], "k:", label="desired path")
+    ax1.set(xlabel="x [mm]", ylabel="z [mm] (down)", title="Par2 at the two stop points")
+    ax1.invert_yaxis()
+    ax1.set_aspect("equal")
+    ax1.legend(loc="lower center", fontsize=8)
+    mask = _one_cycle(run)
+    ax2.plot(run["t"][mask], X[mask, 0], label="x_d")
+    ax2.plot(run["t"][mask], X[mask, 1] - 1e3 * geo.z0, label="z_d − z0")
+    ax2.set(xlabel="t [s]", ylabel="position [mm]", title="Desired task-space trajectory (one cycle)")
+    ax2.legend()
+    ax2.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
+    """Figures 11/14: one-cycle task-space tracking (desired and measured) for several runs, mm."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    first = next(iter(runs.values()))
+    mask = _one_cycle(first)
+    t = first["t"][mask]
+    for i, ax in enumerate(axes):
+        ax.plot(t, 1e3 * first["X_d"][mask, i], "k-", lw=2.5, alpha=0.35, label="desired")
+        for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
+            ax.plot(t, 1e3 * run["X_measured"][mask, i], linestyle=ls, label=label)
+        ax.set(xlabel="t [s]", ylabel=f"{'xz'[i]} [mm]", title=f"{title}: {'xz'[i]} axis")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
+    """Figures 12/16: task-space tracking errors over the whole run, from the measured joints, mm."""
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    first = next(iter(runs.values()))
+    for i, ax in enumerate(axes):
+        for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
+            ax.plot(run["t"], 1e3 * run["e_X_measured"][:, i], linestyle=ls, label=label)
+        for a, b in first.stop_windows:
+            ax.axvspan(a, b, color="0.85", lw=0)
+        ax.set(ylabel=f"e_{'xz'[i]} [mm]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[0].set_title(f"{title} (grey: stop-point windows)")
+    axes[1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def torque_figure(runs: dict, path: Path, title: str) -> list[Path]:
+    """Figures 13/20–21: one-cycle applied torques per motor, N·m."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    first = next(iter(runs.values()))
+    mask = _one_cycle(first)
+    for i, ax in enumerate(axes):
+        for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
+            ax.plot(run["t"][mask], run["tau"][mask, i], linestyle=ls, label=label)
+        ax.set(xlabel="t [s]", ylabel=f"τ_{i + 1} [N·m]", title=f"{title}: motor {i + 1}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)

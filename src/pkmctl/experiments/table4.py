@@ -1,0 +1,129 @@
+"""Table 4 and Figures 9, 11–13: PD versus Dual Mode with the high-gain observer at 20 G.
+
+Runs the shipped scenarios ``table4_pd`` and ``table4_dm`` (3 cycles, Table 3 gains read at the
+motor side) and writes, next to the paper's values, ``table4.md``, ``table4.csv``, ``metrics.json``,
+the runs' signals (``table4_pd.npz``, ``table4_dm.npz``) and the figures.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pkmctl.experiments import figures, paper_scenario
+from pkmctl.experiments.output import markdown_table, write_csv, write_json
+from pkmctl.loop import simulate
+
+PAPER = {
+    "PD": {"error_peaks_mm": {"x": [-44.6, 44.9], "z": [-11.7, 6.2]},
+           "stop_point_errors_mm": {"x": [-25.4, 25.7], "z": [-11.47, -11.71]}},
+    "DM": {"error_peaks_mm": {"x": [-30.7, 33.5], "z": [-4.05, 5.75]},
+           "stop_point_errors_mm": {"x": [-6.66, 7.0], "z": [-3.83, 4.05]}},
+}
+"""Table 4 of the paper (real robot, 20 G, HGO); the paper's "Y" is the vertical axis, our z."""
+
+ROWS = (("error_peaks_mm", "x", "Error peaks (X) [mm]"),
+        ("error_peaks_mm", "z", "Error peaks (Y, vertical) [mm]"),
+        ("stop_point_errors_mm", "x", "Err. around stop points (X) [mm]"),
+        ("stop_point_errors_mm", "z", "Err. around stop points (Y, vertical) [mm]"))
+
+SCENARIOS = {"PD": "table4_pd", "DM": "table4_dm"}
+
+
+def _cell(metric: str, pair: list[float]) -> str:
+    if metric == "error_peaks_mm":
+        return f"[{pair[0]:.2f}, {pair[1]:.2f}]"
+    return f"{pair[0]:.2f} & {pair[1]:.2f}"
+
+
+def table(metrics: dict[str, dict]) -> tuple[list[str], list[list], list[list]]:
+    """Markdown rows and CSV rows of Table 4, ours beside the paper's."""
+    header = ["Performance", "PD (ours)", "PD (paper)", "DM (ours)", "DM (paper)"]
+    md, csv_rows = [], []
+    for metric, axis, label in ROWS:
+        row = [label]
+        for ctrl in ("PD", "DM"):
+            ours = metrics[ctrl]["measured"][metric][axis]
+            paper = PAPER[ctrl][metric][axis]
+            row += [_cell(metric, ours), _cell(metric, paper)]
+            csv_rows.append([metric, axis, ctrl, *ours, *paper])
+        md.append(row)
+    for ctrl in ("PD", "DM"):
+        m = metrics[ctrl]
+        csv_rows.append(["rms_mm", "x", ctrl, m["measured"]["rms_mm"]["x"], "", "", ""])
+        csv_rows.append(["rms_mm", "z", ctrl, m["measured"]["rms_mm"]["z"], "", "", ""])
+    extra = [
+        ["RMS error x / z [mm] (not in the paper)"] + sum(
+            ([f"{metrics[c]['measured']['rms_mm']['x']:.2f} / {metrics[c]['measured']['rms_mm']['z']:.2f}",
+              "—"] for c in ("PD", "DM")), []),
+        ["Peak abs. torque, motor 1 / 2 [N·m]"] + sum(
+            ([" / ".join(f"{v:.1f}" for v in metrics[c]["peak_abs_torque_Nm"]), "≈ far below 500"]
+             for c in ("PD", "DM")), []),
+        ["Peak velocity-estimation error, joint 1 / 2 [% of amplitude]"] + sum(
+            ([" / ".join(f"{v:.2f}" for v in metrics[c]["velocity_estimation"]["peak_percent"]),
+              "—"] for c in ("PD", "DM")), []),
+        ["Error peaks from the true joints (X) [mm]"] + sum(
+            ([_cell("error_peaks_mm", metrics[c]["true"]["error_peaks_mm"]["x"]), "—"]
+             for c in ("PD", "DM")), []),
+    ]
+    return header, md + extra, csv_rows
+
+
+def reproduce(out: Path, progress=None) -> list[Path]:
+    """Run Table 4's two scenarios and write the table, metrics, signals and figures into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        A (staging) folder to write into.
+    progress : callable, optional
+        Called as ``progress(description)`` before each run and once at the end with ``None``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    runs, metrics, written = {}, {}, []
+    for label, name in SCENARIOS.items():
+        if progress:
+            progress(f"Table 4: {label} + HGO at 20 G")
+        run = simulate(paper_scenario(name))
+        runs[label], metrics[label] = run, run.metrics()
+        written.append(run.save(out / f"{name}.npz"))
+    if progress:
+        progress(None)
+    dm = runs["DM"]
+    header, md_rows, csv_rows = table(metrics)
+    gains = dm.meta["gains_at"]
+    doc = [
+        "# Table 4 — PD versus Dual Mode, high-gain observer, 20 G\n",
+        f"Simulated Par2 (rigid plant, quantized encoders {dm.meta['encoder_resolution_rad']:.3g} rad, "
+        f"T_s = {dm.meta['Ts'] * 1e3:g} ms, RK4 × {dm.meta['substeps']} per period), 3 cycles. "
+        f"Requested peak acceleration {dm.meta['peak_g_requested']:g} G; the sampled reference "
+        f"reaches {dm.meta['peak_g_sampled']:.4f} G.\n",
+        f"**Gain reading: `gains_at = \"{gains}\"`** — Table 3's gains exactly as printed, "
+        + ("with K_p, K_d, K and d̄ acting on the motor side of the 21:1 gearbox (joint-side gains "
+           "× 21)." if gains == "motor" else "used as joint-side N·m/rad.") + "\n",
+        "Errors are X_d − X from the measured (quantized) joints through the DGM, as in the paper; "
+        "z points down. The paper's values are from the real robot.\n",
+        markdown_table(header, md_rows),
+    ]
+    written.append(out / "table4.md")
+    written[-1].write_text("\n".join(doc), encoding="utf-8")
+    written.append(write_csv(out / "table4.csv",
+                             ["metric", "axis", "controller", "ours_1", "ours_2", "paper_1", "paper_2"],
+                             csv_rows))
+    written.append(write_json(out / "metrics.json", {
+        "experiment": "table4", "gains_at": gains,
+        "peak_g_requested": dm.meta["peak_g_requested"],
+        "peak_g_reference_measured": dm.meta["peak_g_sampled"],
+        "runs": metrics, "paper": PAPER}))
+    robot = paper_scenario("table4_dm").robot.robot()
+    written += figures.trajectory_figure(dm, robot, out / "fig09_trajectory_20G")
+    written += figures.tracking_figure(runs, out / "fig11_tracking_pd_vs_dm_20G",
+                                       "One-cycle tracking, 20 G")
+    written += figures.error_figure(runs, out / "fig12_errors_pd_vs_dm_20G",
+                                    "Task-space tracking errors, 20 G")
+    written += figures.torque_figure(runs, out / "fig13_torques_pd_vs_dm_20G",
+                                     "One-cycle torques, 20 G")
+    return written
