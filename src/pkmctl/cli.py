@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
@@ -118,13 +117,14 @@ def main() -> None:
     """Entry point: run the app, turning every user error into one line and exit code 2."""
     try:
         app(standalone_mode=False)
-    except click.exceptions.Exit as ex:
+    except typer.Exit as ex:
         sys.exit(ex.exit_code)
-    except click.exceptions.Abort:
+    except typer.Abort:
         print("pkmctl: aborted", file=sys.stderr)
         sys.exit(130)
-    except click.ClickException as err:
-        print(f"pkmctl: error: {err.format_message()}", file=sys.stderr)
+    except typer.TyperException as err:  # usage errors: bad option, missing argument
+        message = err.format_message() if hasattr(err, "format_message") else str(err)
+        print(f"pkmctl: error: {' '.join(message.split())}", file=sys.stderr)
         sys.exit(2)
     except PkmctlError as err:
         print(f"pkmctl: error: {err}", file=sys.stderr)

@@ -213,7 +213,7 @@ def run_compiled(scenario, parts: dict) -> dict[str, np.ndarray]:
     return logs
 
 
-def simulate(scenario) -> "Run":
+def simulate(scenario):
     """Simulate ``scenario`` in closed loop and return its :class:`~pkmctl.run.Run`.
 
     Parameters
@@ -232,7 +232,6 @@ def simulate(scenario) -> "Run":
     DivergenceError
         If the closed loop diverges (says when and why).
     """
-    from pkmctl.run import Run
 
     parts = prepare(scenario)
     logs = run_compiled(scenario, parts)

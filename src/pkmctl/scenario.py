@@ -70,6 +70,9 @@ class RobotConfig:
     g: float = field(default=9.81, metadata={"min": 0.0})
     gear_ratio: float = field(default=21.0, metadata={"gt": 0.0})
 
+    def __post_init__(self) -> None:
+        self.robot()  # validates the geometry and dynamics together
+
     def robot(self) -> Par2:
         """The nominal robot (what the controller and observer believe)."""
         geo = Par2Geometry(l=self.l, L=self.L, d_tp=self.d_tp, D=self.D, z0=self.z0, x_p=self.x_p)

@@ -16,8 +16,11 @@ The estimate handed to the controller is ``q̇̂ = x̂_2 + q̇_d``.
 Model: the paper's **simplified** one by default (diagonal ``I_a``, no plate, gravity of the arms and
 viscous friction: (12)–(13)), or the full model (2). ``τ^s`` is the saturated torque, which prevents
 peaking. Sample semantics: at ``t_k`` the observer integrates its ODE over ``[t_{k−1}, t_k]`` with
-RK4 (``substeps`` steps), holding the newest measurement ``q_m,k`` and the torque of the previous
-period, then outputs ``q̇̂(t_k)``, optionally clipped to ``±v_max``.
+RK4 (``substeps`` steps) under the torque of the previous period (which was held over exactly that
+interval), with the measurement interpolated linearly between ``q_m,k−1`` and ``q_m,k`` (both known
+at ``t_k``; holding either one instead biases the estimate by ``O(T_s)``: about 1 % of the velocity
+amplitude at 20 G), then outputs ``q̇̂(t_k)``, optionally clipped to ``±v_max``. State:
+``[q̂, q̇̂, q_m,k−1]``.
 """
 
 from __future__ import annotations
@@ -67,16 +70,17 @@ class HighGain:
                 float(self.model == "full")]
         params = np.concatenate([head, robot.packed()])
         n = len(q0)
-        state0 = np.concatenate([q0, np.zeros(n)])
-        names = tuple(f"q_hat{i + 1}" for i in range(n)) + tuple(f"qdot_hat{i + 1}" for i in range(n))
+        state0 = np.concatenate([q0, np.zeros(n), q0])
+        names = (tuple(f"q_hat{i + 1}" for i in range(n)) + tuple(f"qdot_hat{i + 1}" for i in range(n))
+                 + tuple(f"q_m_prev{i + 1}" for i in range(n)))
         return Component(f"high_gain ({self.model})", high_gain_step, params, state0, names), np.zeros(n)
 
 
 @njit(cache=True)
-def _hgo_rates(op, x, q_m, tau):
+def _hgo_rates(op, x, m1, m2, tau):
     rp = op[H_ROBOT:]
     l1, l2 = op[H_A1] / op[H_EPS], op[H_A2] / (op[H_EPS] * op[H_EPS])
-    e1, e2 = q_m[0] - x[0], q_m[1] - x[1]
+    e1, e2 = m1 - x[0], m2 - x[1]
     if op[H_FULL] > 0.0:
         a1, a2, _ = forward_dynamics(rp, x[0], x[1], x[2], x[3], tau[0], tau[1])
     else:
@@ -92,18 +96,19 @@ def high_gain_step(op, state, q_m, tau_prev, ref, vhat):
     x = state
     k = np.empty((4, 4))
     tmp = np.empty(4)
-    for _ in range(sub):
+    p1, p2 = x[4], x[5]
+    d1, d2 = q_m[0] - p1, q_m[1] - p2
+    for i in range(sub):
         for stage in range(4):
-            if stage == 0:
-                for j in range(4):
-                    tmp[j] = x[j]
-            else:
-                c = 0.5 * h if stage < 3 else h
-                for j in range(4):
-                    tmp[j] = x[j] + c * k[stage - 1, j]
-            k[stage, 0], k[stage, 1], k[stage, 2], k[stage, 3] = _hgo_rates(op, tmp, q_m, tau_prev)
+            c = 0.0 if stage == 0 else (0.5 * h if stage < 3 else h)
+            for j in range(4):
+                tmp[j] = x[j] + (c * k[stage - 1, j] if stage > 0 else 0.0)
+            frac = (i * h + c) / op[H_TS]  # linear interpolation of the measurement
+            k[stage, 0], k[stage, 1], k[stage, 2], k[stage, 3] = _hgo_rates(
+                op, tmp, p1 + frac * d1, p2 + frac * d2, tau_prev)
         for j in range(4):
             x[j] += h / 6.0 * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
+    x[4], x[5] = q_m[0], q_m[1]
     vmax = op[H_VMAX]
     for i in range(2):
         v = x[2 + i]

@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from pkmctl.kernels import PLANT_CHECK, PLANT_DERIV, PLANT_SENSE, Component
-from pkmctl.robots.par2 import forward_dynamics, kinematics_point
+from pkmctl.robots.par2 import configuration_status, forward_dynamics
 
 
 @njit(PLANT_DERIV, cache=True)
@@ -28,8 +28,8 @@ def rigid_sense(pp, x, y):
 
 @njit(PLANT_CHECK, cache=True)
 def rigid_check(pp, x):
-    """Robot status of the configuration (0 when valid)."""
-    return kinematics_point(pp, x[0], x[1], 0.0, 0.0)[8]
+    """Robot status of the configuration (0 when regular and in the working mode)."""
+    return configuration_status(pp, x[0], x[1])
 
 
 STATE_NAMES = ("q1", "q2", "qdot1", "qdot2")

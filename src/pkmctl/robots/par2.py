@@ -35,11 +35,12 @@ P_L_ARM, P_L_FOREARM, P_C1X, P_C2X, P_I_A, P_M_TOT, P_M_G, P_F_V, P_G = range(9)
 N_PACKED = 9
 
 # Status codes of the batch kernels.
-OK, UNREACHABLE, PARALLEL_SINGULAR, SERIAL_SINGULAR = 0, 1, 2, 3
+OK, UNREACHABLE, PARALLEL_SINGULAR, SERIAL_SINGULAR, OTHER_MODE = 0, 1, 2, 3, 4
 _STATUS_TEXT = {
     UNREACHABLE: "is outside the reachable workspace",
     PARALLEL_SINGULAR: "is at (or beyond) a parallel singularity",
     SERIAL_SINGULAR: "is at a serial singularity",
+    OTHER_MODE: "has left the elbows-out working mode (through a serial singularity)",
 }
 _SINGULAR_TOL = 1e-9
 
@@ -351,7 +352,7 @@ def dgm_point(p, q1, q2):
     ex, ez = a2x - a1x, a2z - a1z
     dist = math.sqrt(ex * ex + ez * ez)
     h = 0.5 * dist
-    if h >= L * (1.0 - _SINGULAR_TOL) or dist == 0.0:
+    if h >= L * (1.0 - _SINGULAR_TOL) or dist < _SINGULAR_TOL * L:
         return 0.0, 0.0, PARALLEL_SINGULAR
     nx, nz = -ez / dist, ex / dist
     if nz < 0.0:
@@ -431,6 +432,25 @@ def simplified_forward_dynamics(p, q1, q2, d1, d2, t1, t2):
     a1 = (t1 + Mg * l * math.cos(q1) - fv * d1) / Ia
     a2 = (t2 + Mg * l * math.cos(q2) - fv * d2) / Ia
     return a1, a2, OK
+
+
+@njit(cache=True)
+def configuration_status(p, q1, q2):
+    """0 if ``q`` is a regular configuration of the elbows-out working mode, else a status code.
+
+    In the working mode ``b_1 = u_1ᵀv_1 < 0`` and ``b_2 > 0``; a sign change means the chain went
+    through a serial singularity into another working mode, where the IGM no longer inverts the DGM.
+    """
+    x, z, st = dgm_point(p, q1, q2)
+    if st != OK:
+        return st
+    st = kinematics_point(p, q1, q2, 0.0, 0.0)[8]
+    if st != OK:
+        return st
+    b1, b2 = forearm_terms(p, q1, q2, x, z)[4:6]
+    if b1 > 0.0 or b2 < 0.0:
+        return OTHER_MODE
+    return OK
 
 
 @njit(cache=True)

@@ -1,0 +1,64 @@
+"""High-gain observer: convergence from a wrong state, exactness with the true model, quantization."""
+
+import numpy as np
+import pytest
+
+from pkmctl.loop import simulate
+from pkmctl.observers import HighGain, TrueVelocity
+from pkmctl.robots import Par2
+from pkmctl.scenario import Scenario, SensorConfig
+
+
+@pytest.fixture(scope="module")
+def motion():
+    """A closed-loop motion of the real (full-model) robot: true q, q̇ and applied torque."""
+    run = simulate(Scenario(observer=TrueVelocity(), sensor=SensorConfig(quantize=False)))
+    return run
+
+
+def _observe(hgo: HighGain, run, q_meas, q0_error=(0.0, 0.0), v0_error=(0.0, 0.0)):
+    robot = Par2()
+    comp, _ = hgo.build(robot, run.meta["Ts"], run["q"][0])
+    state = comp.state0.copy()
+    state[:2] += q0_error
+    state[2:4] += v0_error
+    vhat = np.empty(2)
+    out = np.zeros_like(run["qdot"])
+    out[0] = state[2:4]
+    rows = np.ascontiguousarray(np.hstack([run["q_d"], run["qdot_d"], run["qddot_d"]]))
+    for k in range(1, len(run["t"])):
+        comp.step(comp.params, state, q_meas[k], run["tau"][k - 1].copy(), rows[k], vhat)
+        out[k] = vhat
+    return out
+
+
+def test_converges_from_a_wrong_initial_state_and_is_near_exact_with_the_true_model(motion):
+    est = _observe(HighGain(model="full"), motion, motion["q"], (0.01, -0.01), (5.0, -5.0))
+    err = np.abs(est - motion["qdot"])
+    amp = np.abs(motion["qdot"]).max()
+    assert err[1].max() > 0.2 * amp  # starts wrong
+    settled = motion["t"] > 0.05  # ≫ ε = 2 ms
+    assert err[settled].max() < 0.01 * amp
+
+
+def test_simplified_model_costs_accuracy(motion):
+    full = _observe(HighGain(model="full"), motion, motion["q"])
+    simple = _observe(HighGain(model="simplified"), motion, motion["q"])
+    e_full = np.sqrt(np.mean((full - motion["qdot"]) ** 2))
+    e_simple = np.sqrt(np.mean((simple - motion["qdot"]) ** 2))
+    assert e_simple > 2 * e_full
+
+
+def test_quantized_measurement_keeps_the_error_within_the_papers_5_percent(motion):
+    delta = 2 * np.pi / (8192 * 21)
+    q_meas = delta * np.round(motion["q"] / delta)
+    est = _observe(HighGain(), motion, q_meas)
+    err = np.abs(est - motion["qdot"])
+    amp = np.abs(motion["qdot"]).max(axis=0)
+    assert np.all(err.max(axis=0) / amp < 0.05)
+    assert np.all(err.max(axis=0) > 0)  # quantization is seen
+
+
+def test_estimate_saturation_clips():
+    run = simulate(Scenario(observer=HighGain(v_max=3.0)))
+    assert np.abs(run["qdot_hat"]).max() <= 3.0 + 1e-12

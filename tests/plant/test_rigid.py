@@ -1,0 +1,60 @@
+"""Rigid plant integration against SciPy, encoder quantization, actuator saturation and delay."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pkmctl.experiments import paper_scenario
+from pkmctl.loop import integrate_held, prepare, run_compiled
+from pkmctl.plant import Encoder
+
+
+@pytest.fixture(scope="module")
+def table4():
+    sc = paper_scenario("table4_dm")
+    parts = prepare(sc)
+    return sc, parts, run_compiled(sc, parts)
+
+
+def test_default_substeps_match_solve_ivp_over_the_table4_run(table4):
+    sc, parts, logs = table4
+    plant = parts["plant"]
+    tau = logs["tau_all"][:, 2:]
+    robot = parts["robot"]
+    Ts = sc.simulation.Ts
+    x = plant.state0.copy()
+    worst = 0.0
+    for k in range(tau.shape[0]):
+        assert np.max(np.abs(logs["x"][k, :2] - x[:2])) < 1e-6
+        worst = max(worst, np.max(np.abs(logs["x"][k, :2] - x[:2])))
+
+        def f(t, s, tk=tau[k]):
+            return np.concatenate([s[2:], robot.forward_dynamics(s[:2], s[2:], tk)])
+
+        x = solve_ivp(f, (0, Ts), x, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
+    assert worst < 1e-6
+
+
+def test_rk4_converges_at_fourth_order(table4):
+    sc, parts, logs = table4
+    plant = parts["plant"]
+    tau = logs["tau_all"][:600, 2:]
+    ref = integrate_held(plant.step, plant.params, plant.state0, tau, sc.simulation.Ts, 64)
+    errs = [np.max(np.abs(integrate_held(plant.step, plant.params, plant.state0, tau,
+                                         sc.simulation.Ts, m)[:, :2] - ref[:, :2]))
+            for m in (1, 2)]
+    assert errs[0] / errs[1] > 8  # 2⁴ = 16 in the asymptotic regime
+
+
+def test_encoder_resolution_and_quantization_convention():
+    enc = Encoder()
+    assert enc.resolution == pytest.approx(2 * np.pi / (8192 * 21))
+    assert Encoder(quantize=False).resolution == 0.0
+
+
+def test_measured_joints_are_quantized_to_the_encoder_grid(table4):
+    sc, parts, logs = table4
+    delta = parts["delta"]
+    counts = logs["q_m"] / delta
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+    assert np.max(np.abs(logs["q_m"] - logs["x"][:, :2])) <= delta / 2 + 1e-12

@@ -1,0 +1,78 @@
+"""The pkmctl command as a user runs it: outputs, bad input (one line, exit 2), no half-written files."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+CLI = [sys.executable, "-m", "pkmctl.cli"]
+
+
+def pkmctl(*args, cwd=None):
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def table4(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    res = pkmctl("reproduce", "table4", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_reproduce_table4_writes_the_table_beside_the_papers(table4):
+    md = (table4 / "table4.md").read_text()
+    assert "[-44.60, 44.90]" in md and "gains_at = \"motor\"" in md
+    csv = (table4 / "table4.csv").read_text().splitlines()
+    assert csv[0].startswith("metric,axis,controller")
+    m = json.loads((table4 / "metrics.json").read_text())
+    assert m["gains_at"] == "motor" and 19.99 < m["peak_g_reference_measured"] <= 20
+    assert m["runs"]["DM"]["measured"]["rms_mm"]["x"] < m["runs"]["PD"]["measured"]["rms_mm"]["x"]
+    for fig in ("fig09_trajectory_20G", "fig11_tracking_pd_vs_dm_20G", "fig12_errors_pd_vs_dm_20G",
+                "fig13_torques_pd_vs_dm_20G"):
+        assert (table4 / f"{fig}.png").stat().st_size > 10_000
+    assert not [p for p in table4.parent.iterdir() if "staging" in p.name]
+
+
+def test_run_with_overrides_and_json(tmp_path):
+    from pkmctl.experiments import paper_scenario
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(paper_scenario("table4_dm").to_toml())
+    res = pkmctl("run", str(sc), "--out", str(tmp_path / "o"), "--set", "trajectory.peak_g=15",
+                 "--set", "trajectory.cycles=1", "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["peak_g_requested"] == 15.0
+    assert (tmp_path / "o" / "table4_dm.npz").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "missing.toml"], "does not exist"),
+    (["run", "SCENARIO", "--set", "controller.K_q=3"], "unknown key controller.K_q"),
+    (["run", "SCENARIO", "--set", "trajectory.peak_g=80"], "outside the reachable workspace"),
+    (["run", "SCENARIO", "--set", "controller.kind=pd", "--set", "controller.K_p=0",
+      "--set", "controller.K_d=0"], "diverged at t ="),
+    (["reproduce", "table99"], "unknown experiment"),
+    (["bench", "--repeats", "1"], "repeats"),
+])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message):
+    from pkmctl.experiments import paper_scenario
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(paper_scenario("table4_dm").to_toml())
+    out = tmp_path / "out"
+    args = [str(sc) if a == "SCENARIO" else a for a in args]
+    res = pkmctl(*args, "--out", str(out)) if args[0] != "bench" else pkmctl(*args)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], res.stderr
+    assert "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_existing_results_survive_a_failed_run(tmp_path, table4):
+    before = sorted(p.name for p in table4.iterdir())
+    res = pkmctl("run", "missing.toml", "--out", str(table4))
+    assert res.returncode == 2
+    assert sorted(p.name for p in table4.iterdir()) == before

@@ -1,0 +1,56 @@
+"""Closed loop: sample semantics (saturation, delay), divergence, the no-JIT debugging path."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pkmctl.control import PD
+from pkmctl.errors import DivergenceError
+from pkmctl.loop import simulate
+from pkmctl.scenario import PlantConfig, Scenario
+from pkmctl.trajectory import PickAndPlace
+
+
+def test_saturation_is_applied_to_the_commanded_torque():
+    run = simulate(Scenario(plant=PlantConfig(tau_max=60.0)))
+    assert np.abs(run["tau_cmd"]).max() > 60.0
+    np.testing.assert_allclose(run["tau"], np.clip(run["tau_cmd"], -60, 60))
+
+
+def test_delay_applies_the_command_d_periods_later():
+    run = simulate(Scenario(plant=PlantConfig(delay_samples=3)))
+    np.testing.assert_array_equal(run["tau"][3:], np.clip(run["tau_cmd"][:-3], -500, 500))
+    np.testing.assert_array_equal(run["tau"][:3], 0.0)
+
+
+def test_zero_order_hold_and_logging_at_sample_times():
+    run = simulate(Scenario())
+    assert run["t"][1] == pytest.approx(5e-4)
+    np.testing.assert_allclose(run["q"][0], run["q_d"][0])  # starts on the reference, at rest
+    assert np.all(run["qdot"][0] == 0)
+
+
+def test_divergence_stops_the_run_saying_when_and_why():
+    falling = Scenario(controller=PD(K_p=0.0, K_d=0.0), name="falling")
+    with pytest.raises(DivergenceError, match=r"'falling' diverged at t = \d\.\d{4} s .*working mode"):
+        simulate(falling)
+
+
+def test_disabled_jit_runs_the_same_code():
+    code = ("import json, numba; assert numba.config.DISABLE_JIT; "
+            "from pkmctl.loop import simulate; from pkmctl.scenario import Scenario; "
+            "from pkmctl.trajectory import PickAndPlace; "
+            "r = simulate(Scenario(trajectory=PickAndPlace(peak_g=5, cycles=1))); "
+            "print(json.dumps(r.metrics()['measured']['error_peaks_mm']))")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=300)
+    pure = json.loads(out.stdout)
+    jit = simulate(Scenario(trajectory=PickAndPlace(peak_g=5, cycles=1))).metrics()
+    for ax in ("x", "z"):
+        np.testing.assert_allclose(pure[ax], jit["measured"]["error_peaks_mm"][ax], rtol=1e-9,
+                                   atol=1e-9)
