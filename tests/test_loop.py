@@ -54,3 +54,11 @@ def test_disabled_jit_runs_the_same_code():
     for ax in ("x", "z"):
         np.testing.assert_allclose(pure[ax], jit["measured"]["error_peaks_mm"][ax], rtol=1e-9,
                                    atol=1e-9)
+
+
+def test_payload_changes_the_plant_not_the_controller():
+    light = simulate(Scenario())
+    heavy = simulate(Scenario(plant=PlantConfig(payload=1.5)))
+    assert heavy.meta["scenario"]["plant"]["payload"] == 1.5
+    # the DM model (no plate) is unchanged, so the heavier plate shows as larger errors
+    assert (heavy.metrics()["measured"]["rms_mm"]["x"] > 1.2 * light.metrics()["measured"]["rms_mm"]["x"])

@@ -42,6 +42,7 @@ def reproduce(
     for name in names:
         if name not in EXPERIMENTS:
             raise PkmctlError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)}, all)")
+    written = []
     with staged_output(out) as stage, _progress() as bar:
         task = bar.add_task("starting", total=None)
         for name in names:
@@ -50,7 +51,7 @@ def reproduce(
                     return
                 bar.update(_task, description=desc)
                 bar.advance(_task)
-            written = EXPERIMENTS[name](stage, step)
+            written += EXPERIMENTS[name](stage, step)
             bar.update(task, description=f"{name}: done")
     for path in written:
         console.print(f"wrote {out / path.name}")

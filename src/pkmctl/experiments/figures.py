@@ -53,7 +53,7 @@ def trajectory_figure(run, robot, path: Path) -> list[Path]:
     ax1.set(xlabel="x [mm]", ylabel="z [mm] (down)", title="Par2 at the two stop points")
     ax1.invert_yaxis()
     ax1.set_aspect("equal")
-    ax1.legend(loc="lower center", fontsize=8)
+    ax1.legend(loc="upper center", fontsize=8)
     mask = _one_cycle(run)
     ax2.plot(run["t"][mask], X[mask, 0], label="x_d")
     ax2.plot(run["t"][mask], X[mask, 1] - 1e3 * geo.z0, label="z_d − z0")
