@@ -76,3 +76,15 @@ def test_existing_results_survive_a_failed_run(tmp_path, table4):
     res = pkmctl("run", "missing.toml", "--out", str(table4))
     assert res.returncode == 2
     assert sorted(p.name for p in table4.iterdir()) == before
+
+
+def test_stability_prints_figure8_numbers_and_the_assumption_check(tmp_path):
+    res = pkmctl("stability", "--out", str(tmp_path), "--json")
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["figure8"]["1"]["positive_interval_end"] == 3.0
+    hgo = data["analysis"]["cases"]["high_gain observer"]
+    assert "d_bar_above_d_max" in hgo["assumptions"]
+    assert (tmp_path / "fig08_f_of_s.png").exists()
+    res = pkmctl("stability", "--out", str(tmp_path / "x"), "--set", "controller.kind=pd")
+    assert res.returncode == 2 and "Dual Mode" in res.stderr

@@ -89,6 +89,28 @@ def run(
 
 
 @app.command()
+def stability(
+    scenario: Annotated[Path | None, typer.Argument(
+        help="Dual Mode scenario (TOML); default: the Table 4 DM scenario.")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="Override a key: section.key=value (repeatable).")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="Print the numbers as JSON on stdout.")] = False,
+) -> None:
+    """Section 5: Figure 8's numbers (38)–(41), Proposition 1's assumptions, bound (57) vs simulation."""
+    from pkmctl.experiments import paper_scenario
+    from pkmctl.experiments import stability as report
+    from pkmctl.experiments.output import staged_output
+    from pkmctl.scenario import load_scenario
+
+    sc = load_scenario(scenario, set_ or []) if scenario else paper_scenario("table4_dm", set_ or [])
+    with staged_output(out) as stage:
+        report.reproduce(stage, scenario=sc)
+        text = (stage / "stability.json").read_text() if json_ else (stage / "stability.md").read_text()
+    print(text)
+
+
+@app.command()
 def bench(
     json_: Annotated[bool, typer.Option("--json", help="Print the figures as JSON.")] = False,
     repeats: Annotated[int, typer.Option(min=3, help="Timed runs (the median is reported).")] = 15,

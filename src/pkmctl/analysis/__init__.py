@@ -1,0 +1,1 @@
+"""Analyses: the stability bounds of section 5."""

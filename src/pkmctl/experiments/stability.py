@@ -1,0 +1,137 @@
+"""Section 5 as a report: Figure 8, Proposition 1's assumptions and the bound (57) against simulation.
+
+Without a scenario: the numbers (38)–(41) and the curves of Figure 8. With a Dual Mode scenario:
+the assumption check on the simulated run, and ``‖s(t)‖`` from the simulation with the true
+velocity and with the scenario's observer against the bound (57), with the ratio of the simulated
+peak to the bound after the transient.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pkmctl.analysis import stability as sa
+from pkmctl.control import DualMode
+from pkmctl.errors import PkmctlError
+from pkmctl.experiments import figures, paper_scenario
+from pkmctl.experiments.output import markdown_table, write_json
+from pkmctl.loop import simulate
+from pkmctl.observers import TrueVelocity
+
+
+def figure8(out: Path) -> tuple[dict, list[Path]]:
+    """Figure 8's numbers and curves."""
+    import matplotlib.pyplot as plt
+
+    nums = sa.figure8_numbers()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, n in nums.items():
+        s = np.linspace(0, 1.3 * n["positive_interval_end"] + 0.5, 800)
+        ax.plot(s, sa.f(s, n["d_max"], n["d_bar"], n["eps"]),
+                label=f"configuration {name}: d̄ = {n['d_bar']:g} N·m, ε = {n['eps']:g} rad/s")
+        ax.plot(n["s_M"], n["f_max"], "o", color=ax.lines[-1].get_color())
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set(xlabel="‖s‖ [rad/s]", ylabel="f(‖s‖) [N·m·rad/s]",
+           title="Figure 8: f(‖s‖) (37), d_max = 200 N·m; dots: (‖s‖_M, f_max) of (38)–(41)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return nums, figures._save(fig, out / "fig08_f_of_s")
+
+
+def _joint_side(ctrl: DualMode, gear: float) -> dict:
+    g = gear if ctrl.gains_at == "motor" else 1.0
+    return {"lambda": ctrl.lambda_, "k": g * ctrl.K, "d_bar": g * ctrl.d_bar, "alpha": ctrl.alpha,
+            "M_theta": ctrl.M_theta, "gamma": ctrl.gamma, "theta0": list(ctrl.theta0)}
+
+
+def bound_versus_simulation(scenario, out: Path, transient: float = 0.05) -> tuple[dict, list[Path]]:
+    """Assumptions and the bound (57) against ``‖s(t)‖`` simulated with the oracle and the observer."""
+    import matplotlib.pyplot as plt
+
+    if not isinstance(scenario.controller, DualMode):
+        raise PkmctlError("the stability analysis is for the Dual Mode controller "
+                          f"(controller.kind = 'dual_mode'), got {scenario.controller.kind!r}")
+    p = _joint_side(scenario.controller, scenario.robot.gear_ratio)
+    nominal = scenario.robot.robot()
+    plant = nominal.with_payload(scenario.plant.payload)
+    runs = {"true velocity (oracle)": simulate(scenario.replace(observer=TrueVelocity())),
+            f"{scenario.observer.kind} observer": simulate(scenario)}
+    result, curves = {"controller_joint_side": p, "cases": {}}, {}
+    for label, run in runs.items():
+        check = sa.assumptions(run, plant, nominal, p)
+        d_max = float(check["d_norm"].max())
+        C_m, C_M = sa.inertia_bounds(nominal, run["q"])
+        s = np.linalg.norm(sa.sliding_variable(run, p["lambda"], estimated=False), axis=1)
+        case = {"assumptions": check["checks"], "all_assumptions_hold": check["all_hold"],
+                "C_m_kgm2": C_m, "C_M_kgm2": C_M, "simulated_peak_s": float(s.max())}
+        if p["d_bar"] > d_max:
+            bound = sa.ResidualBound(C_m, C_M, p["k"], p["gamma"], p["M_theta"], 1 / p["alpha"],
+                                     d_max, p["d_bar"])
+            b = bound(run["t"], s0=float(s[0]))
+            after = run["t"] >= transient
+            case.update({"bound_residual_s": bound.residual, "m_per_s": bound.m, "C": bound.C,
+                         "k1": bound.k1, "f_max": sa.f_max(d_max, p["d_bar"], 1 / p["alpha"]),
+                         "peak_to_bound_after_transient": float(np.max(s[after] / b[after])),
+                         "bound_violated": bool(np.any(s > b))})
+        else:
+            b = None
+            case["bound"] = (f"not defined: d̄ = {p['d_bar']:g} N·m is not above the measured "
+                             f"d_max = {d_max:.4g} N·m")
+        result["cases"][label] = case
+        curves[label] = (run["t"], s, b)
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for label, (t, s, b) in curves.items():
+        line, = ax.plot(t, s, label=f"‖s(t)‖ simulated, {label}")
+        if b is not None:
+            ax.plot(t, b, "--", color=line.get_color(), label=f"bound (57), {label}")
+    ax.set_yscale("log")
+    ax.set(xlabel="t [s]", ylabel="‖s‖ [rad/s]",
+           title=f"{scenario.name}: sliding variable against the residual bound (57)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    return result, figures._save(fig, out / f"stability_bound_vs_simulation_{scenario.name}")
+
+
+def markdown(fig8: dict, analysis: dict | None) -> str:
+    """The stability report in Markdown."""
+    rows = [[name, n["d_bar"], n["eps"], f"{n['positive_interval_end']:.4g}", f"{n['s_M']:.4g}",
+             f"{n['c_dbar']:.4g}", f"{n['f_max']:.4g}"] for name, n in fig8.items()]
+    doc = ["# Stability analysis (section 5)\n", "## Figure 8 (d_max = 200 N·m)\n",
+           markdown_table(["configuration", "d̄ [N·m]", "ε [rad/s]", "f ≥ 0 up to ‖s‖ [rad/s]",
+                           "‖s‖_M (38) [rad/s]", "c(d̄) (39)", "f_max (41)"], rows)]
+    if analysis:
+        doc.append("## Proposition 1 on the simulated run\n")
+        doc.append(f"Joint-side gains: {analysis['controller_joint_side']}\n")
+        for label, case in analysis["cases"].items():
+            doc.append(f"### {label}\n")
+            for name, c in case["assumptions"].items():
+                detail = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+                                   for k, v in c.items() if k != "holds")
+                doc.append(f"- {name}: **{'holds' if c['holds'] else 'FAILS'}** ({detail})")
+            if "bound_residual_s" in case:
+                doc.append(f"- bound (57): residual {case['bound_residual_s']:.4g} rad/s; simulated "
+                           f"peak ‖s‖ {case['simulated_peak_s']:.4g} rad/s; peak/bound after the "
+                           f"transient {case['peak_to_bound_after_transient']:.3g}; violated: "
+                           f"{case['bound_violated']}\n")
+            else:
+                doc.append(f"- bound (57): {case['bound']}\n")
+    return "\n".join(doc) + "\n"
+
+
+def reproduce(out: Path, progress=None, scenario=None) -> list[Path]:
+    """Write the stability report (JSON, Markdown, figures) for ``scenario`` (default Table 4 DM)."""
+    if progress:
+        progress("Stability: Figure 8 and bound (57) against simulation")
+    fig8, written = figure8(out)
+    scenario = scenario or paper_scenario("table4_dm")
+    analysis, more = bound_versus_simulation(scenario, out)
+    written += more
+    written.append(write_json(out / "stability.json", {"figure8": fig8, "scenario": scenario.name,
+                                                         "analysis": analysis}))
+    written.append(out / "stability.md")
+    written[-1].write_text(markdown(fig8, analysis), encoding="utf-8")
+    if progress:
+        progress(None)
+    return written
