@@ -57,3 +57,15 @@ def test_residual_bound_decays_to_its_residual():
     assert v[0] == pytest.approx(b.C + b.residual)
     assert v[-1] == pytest.approx(b.residual)
     assert np.all(np.diff(v) < 0)
+
+
+def test_design_curves_shrink_with_gamma_dbar_k_and_grow_with_eps(tmp_path):
+    from pkmctl.experiments.stability import design_curves
+
+    b = sa.ResidualBound(C_m=0.22, C_M=0.28, k=42.0, gamma=0.3345, theta_M=0.25, eps=20.0,
+                         d_max=52.0, d_bar=52.5)
+    curves, files = design_curves(b, tmp_path)
+    for name in ("gamma", "d_bar", "k"):
+        assert np.all(np.diff(curves[name]["residual_rad_s"]) < 0), name
+    assert np.all(np.diff(curves["eps"]["residual_rad_s"]) > 0)
+    assert files[0].exists()

@@ -70,6 +70,7 @@ def bound_versus_simulation(scenario, out: Path, transient: float = 0.05) -> tup
             bound = sa.ResidualBound(C_m, C_M, p["k"], p["gamma"], p["M_theta"], 1 / p["alpha"],
                                      d_max, p["d_bar"])
             b = bound(run["t"], s0=float(s[0]))
+            result.setdefault("_bound", bound)
             after = run["t"] >= transient
             case.update({"bound_residual_s": bound.residual, "m_per_s": bound.m, "C": bound.C,
                          "k1": bound.k1, "f_max": sa.f_max(d_max, p["d_bar"], 1 / p["alpha"]),
@@ -128,6 +129,10 @@ def reproduce(out: Path, progress=None, scenario=None) -> list[Path]:
     scenario = scenario or paper_scenario("table4_dm")
     analysis, more = bound_versus_simulation(scenario, out)
     written += more
+    bound = analysis.pop("_bound", None)
+    if bound is not None:
+        analysis["design_curves"], more = design_curves(bound, out)
+        written += more
     written.append(write_json(out / "stability.json", {"figure8": fig8, "scenario": scenario.name,
                                                          "analysis": analysis}))
     written.append(out / "stability.md")
@@ -135,3 +140,28 @@ def reproduce(out: Path, progress=None, scenario=None) -> list[Path]:
     if progress:
         progress(None)
     return written
+
+
+def design_curves(bound: sa.ResidualBound, out: Path) -> tuple[dict, list[Path]]:
+    """How the residual of (57) shrinks with γ, d̄, ε and k around ``bound``'s gains (one panel each)."""
+    import dataclasses
+
+    import matplotlib.pyplot as plt
+
+    sweeps = {"gamma": np.geomspace(bound.gamma / 10, bound.gamma * 100, 60),
+              "d_bar": np.linspace(bound.d_max * 1.001, bound.d_max * 4, 60),
+              "eps": np.geomspace(bound.eps / 100, bound.eps * 2, 60),
+              "k": np.geomspace(bound.k / 10, bound.k * 10, 60)}
+    units = {"gamma": "γ", "d_bar": "d̄ [N·m]", "eps": "ε = 1/α [rad/s]", "k": "k [N·m·s/rad]"}
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    curves = {}
+    for ax, (name, values) in zip(axes.ravel(), sweeps.items(), strict=True):
+        res = [dataclasses.replace(bound, **{name: float(v)}).residual for v in values]
+        curves[name] = {"values": values.tolist(), "residual_rad_s": res}
+        ax.plot(values, res, label="residual of (57)")
+        ax.axvline(getattr(bound, name), color="k", ls=":", label="scenario's gain")
+        ax.set(xlabel=units[name], ylabel="‖s‖ bound [rad/s]", xscale="log" if name != "d_bar" else "linear")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Residual bound (57) against each gain (d_max = {bound.d_max:.4g} N·m)")
+    return curves, figures._save(fig, out / "stability_design_curves")
