@@ -185,7 +185,7 @@ def run_compiled(scenario, parts: dict) -> dict[str, np.ndarray]:
         When the run leaves the valid state space; says when and why.
     """
     from pkmctl.errors import DivergenceError
-    from pkmctl.robots.par2 import _STATUS_TEXT
+    from pkmctl.robots.par2 import status_text
 
     ref = parts["reference"]
     rows = ref.joint_rows()
@@ -205,7 +205,7 @@ def run_compiled(scenario, parts: dict) -> dict[str, np.ndarray]:
         logs["x"], logs["q_m"], logs["qdot_hat"], logs["tau_all"], logs["observer_state"],
         logs["controller_state"])
     if status != OK:
-        why = _WHY.get(status) or f"the robot's configuration {_STATUS_TEXT.get(code, 'is invalid')}"
+        why = _WHY.get(status) or f"the robot's configuration {status_text(code)}"
         q = logs["x"][max(k - 1, 0), :n]
         raise DivergenceError(
             f"run {scenario.name!r} diverged at t = {ref.t[k]:.4f} s (period {k}): {why}; last valid "

@@ -17,7 +17,8 @@ import numpy as np  # noqa: E402
 _STYLES = ("--", "-", ":", "-.", (0, (5, 1, 1, 1)))
 
 
-def _save(fig, path: Path, svg: bool = False) -> list[Path]:
+def save_figure(fig, path: Path, svg: bool = False) -> list[Path]:
+    """Write ``fig`` as ``path.png`` (and ``path.svg`` if asked), close it, return the files."""
     fig.tight_layout()
     out = [path.with_suffix(".png")]
     fig.savefig(out[0], dpi=130)
@@ -60,7 +61,7 @@ def trajectory_figure(run, robot, path: Path) -> list[Path]:
     ax2.set(xlabel="t [s]", ylabel="position [mm]", title="Desired task-space trajectory (one cycle)")
     ax2.legend()
     ax2.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
@@ -76,7 +77,7 @@ def tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
         ax.set(xlabel="t [s]", ylabel=f"{'xz'[i]} [mm]", title=f"{title}: {'xz'[i]} axis")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
@@ -93,7 +94,7 @@ def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
         ax.legend(fontsize=8, loc="upper right")
     axes[0].set_title(f"{title} (grey: stop-point windows)")
     axes[1].set_xlabel("t [s]")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def torque_figure(runs: dict, path: Path, title: str) -> list[Path]:
@@ -107,4 +108,4 @@ def torque_figure(runs: dict, path: Path, title: str) -> list[Path]:
         ax.set(xlabel="t [s]", ylabel=f"τ_{i + 1} [N·m]", title=f"{title}: motor {i + 1}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)

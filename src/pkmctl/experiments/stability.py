@@ -37,7 +37,7 @@ def figure8(out: Path) -> tuple[dict, list[Path]]:
            title="Figure 8: f(‖s‖) (37), d_max = 200 N·m; dots: (‖s‖_M, f_max) of (38)–(41)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    return nums, figures._save(fig, out / "fig08_f_of_s")
+    return nums, figures.save_figure(fig, out / "fig08_f_of_s")
 
 
 def _joint_side(ctrl: DualMode, gear: float) -> dict:
@@ -46,8 +46,18 @@ def _joint_side(ctrl: DualMode, gear: float) -> dict:
             "M_theta": ctrl.M_theta, "gamma": ctrl.gamma, "theta0": list(ctrl.theta0)}
 
 
-def bound_versus_simulation(scenario, out: Path, transient: float = 0.05) -> tuple[dict, list[Path]]:
-    """Assumptions and the bound (57) against ``‖s(t)‖`` simulated with the oracle and the observer."""
+def bound_versus_simulation(scenario, out: Path, transient: float = 0.05):
+    """Assumptions and the bound (57) against ``‖s(t)‖`` simulated with the oracle and the observer.
+
+    Returns
+    -------
+    dict
+        JSON-ready results per case.
+    ResidualBound or None
+        The bound of the realizable (observer) case, else the oracle's, if ``d̄ > d_max`` in either.
+    list of Path
+        The figure files.
+    """
     import matplotlib.pyplot as plt
 
     if not isinstance(scenario.controller, DualMode):
@@ -58,7 +68,7 @@ def bound_versus_simulation(scenario, out: Path, transient: float = 0.05) -> tup
     plant = nominal.with_payload(scenario.plant.payload)
     runs = {"true velocity (oracle)": simulate(scenario.replace(observer=TrueVelocity())),
             f"{scenario.observer.kind} observer": simulate(scenario)}
-    result, curves = {"controller_joint_side": p, "cases": {}}, {}
+    result, curves, bounds = {"controller_joint_side": p, "cases": {}}, {}, {}
     for label, run in runs.items():
         check = sa.assumptions(run, plant, nominal, p)
         d_max = float(check["d_norm"].max())
@@ -70,7 +80,7 @@ def bound_versus_simulation(scenario, out: Path, transient: float = 0.05) -> tup
             bound = sa.ResidualBound(C_m, C_M, p["k"], p["gamma"], p["M_theta"], 1 / p["alpha"],
                                      d_max, p["d_bar"])
             b = bound(run["t"], s0=float(s[0]))
-            result.setdefault("_bound", bound)
+            bounds[label] = bound
             after = run["t"] >= transient
             case.update({"bound_residual_s": bound.residual, "m_per_s": bound.m, "C": bound.C,
                          "k1": bound.k1, "f_max": sa.f_max(d_max, p["d_bar"], 1 / p["alpha"]),
@@ -92,7 +102,8 @@ def bound_versus_simulation(scenario, out: Path, transient: float = 0.05) -> tup
            title=f"{scenario.name}: sliding variable against the residual bound (57)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    return result, figures._save(fig, out / f"stability_bound_vs_simulation_{scenario.name}")
+    chosen = bounds.get(list(runs)[1], bounds.get(list(runs)[0]))
+    return result, chosen, figures.save_figure(fig, out / f"stability_bound_vs_simulation_{scenario.name}")
 
 
 def markdown(fig8: dict, analysis: dict | None) -> str:
@@ -127,9 +138,8 @@ def reproduce(out: Path, progress=None, scenario=None) -> list[Path]:
         progress("Stability: Figure 8 and bound (57) against simulation")
     fig8, written = figure8(out)
     scenario = scenario or paper_scenario("table4_dm")
-    analysis, more = bound_versus_simulation(scenario, out)
+    analysis, bound, more = bound_versus_simulation(scenario, out)
     written += more
-    bound = analysis.pop("_bound", None)
     if bound is not None:
         analysis["design_curves"], more = design_curves(bound, out)
         written += more
@@ -164,4 +174,4 @@ def design_curves(bound: sa.ResidualBound, out: Path) -> tuple[dict, list[Path]]
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
     fig.suptitle(f"Residual bound (57) against each gain (d_max = {bound.d_max:.4g} N·m)")
-    return curves, figures._save(fig, out / "stability_design_curves")
+    return curves, figures.save_figure(fig, out / "stability_design_curves")

@@ -45,6 +45,11 @@ _STATUS_TEXT = {
 _SINGULAR_TOL = 1e-9
 
 
+def status_text(code: int) -> str:
+    """What a kernel status code means, as the end of a sentence naming the point."""
+    return _STATUS_TEXT.get(int(code), "is invalid")
+
+
 def _positive(name: str, value: float) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
