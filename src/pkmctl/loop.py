@@ -166,8 +166,8 @@ def prepare(scenario):
     reference = sample_reference(scenario.trajectory, robot, Ts)
     plant, (sense, check) = rigid_plant(robot.with_payload(scenario.plant.payload), reference.q[0])
     gear = scenario.robot.gear_ratio
-    observer, vhat0 = scenario.observer.build(robot, Ts, reference.q[0])
     encoder = Encoder(scenario.sensor.counts_per_rev, gear, scenario.sensor.quantize)
+    observer, vhat0 = scenario.observer.build(robot, Ts, reference.q[0], encoder.resolution)
     return {
         "robot": robot, "reference": reference, "plant": plant, "sense": sense, "check": check,
         "observer": observer, "vhat0": vhat0, "controller": scenario.controller.build(robot, Ts, gear),

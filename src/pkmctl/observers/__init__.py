@@ -1,9 +1,19 @@
-"""Velocity observers: each a frozen parameter object whose ``build`` returns a compiled step."""
+"""Velocity observers: each a frozen parameter object whose ``build`` returns a compiled step.
 
+``build(robot, Ts, q0, resolution)`` gives a :class:`~pkmctl.kernels.Component` whose step has the
+``OBSERVER_STEP`` signature, and the estimate at k = 0 (the known rest state).
+"""
+
+from pkmctl.observers.alpha_beta_gamma import AlphaBetaGamma
+from pkmctl.observers.finite_difference import FiniteDifference
 from pkmctl.observers.high_gain import HighGain
+from pkmctl.observers.kalman import Kalman
+from pkmctl.observers.lead_lag import LeadLag
 from pkmctl.observers.oracle import TrueVelocity
 
-OBSERVERS = {o.kind: o for o in (HighGain, TrueVelocity)}
+OBSERVERS = {o.kind: o for o in (HighGain, LeadLag, AlphaBetaGamma, FiniteDifference, Kalman,
+                                 TrueVelocity)}
 """Observer classes by scenario ``kind``."""
 
-__all__ = ["OBSERVERS", "HighGain", "TrueVelocity"]
+__all__ = ["OBSERVERS", "AlphaBetaGamma", "FiniteDifference", "HighGain", "Kalman", "LeadLag",
+           "TrueVelocity"]

@@ -64,7 +64,7 @@ class HighGain:
     kind = "high_gain"
     oracle = False
 
-    def build(self, robot, Ts: float, q0: np.ndarray) -> tuple[Component, np.ndarray]:
+    def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
         """The compiled observer, starting at rest at ``q0`` rad; returns it and ``q̇̂(0)``."""
         head = [self.epsilon, self.alpha_1, self.alpha_2, Ts, float(self.substeps), self.v_max,
                 float(self.model == "full")]

@@ -22,7 +22,7 @@ class TrueVelocity:
     kind = "oracle"
     oracle = True
 
-    def build(self, robot, Ts: float, q0: np.ndarray) -> tuple[Component, np.ndarray]:
+    def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
         """The no-op step and ``q̇̂(0) = 0``."""
         return Component("oracle (true velocity, not realizable)", oracle_step, np.zeros(0),
                          np.zeros(0)), np.zeros(len(q0))

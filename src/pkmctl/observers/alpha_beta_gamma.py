@@ -1,0 +1,87 @@
+"""Alpha-beta-gamma velocity observer, the paper's (19)–(20), and the textbook α-β-γ filter.
+
+As printed (``variant = "printed"``, default)::
+
+    prediction   x⁻(k+1) = x⁺(k) + T v⁺(k) + T²/2 a⁺(k),   v⁻(k+1) = v⁺(k) + T a⁺(k)
+    innovation   r = x_m(k) − x⁻(k)
+    update       x⁺ = x⁻ + α r,   v⁺ = v⁻ + (β/T) r,   a⁺ = (γ/T²) r
+
+— no acceleration is carried from one step to the next, so it is exact (in steady state) on ramps
+only; on a quadratic it keeps a constant velocity error. The textbook filter (``variant = "textbook"``) carries the acceleration,
+``a⁻(k+1) = a⁺(k)`` and ``a⁺ = a⁻ + (2γ/T²) r``, also exact on quadratics with zero steady-state
+innovation; with the paper's gains it is unstable (spectral radius 1.026), which ``__post_init__``
+rejects. The estimate handed to the controller is
+``v⁺(k)``. Initialised at the known rest state. State: ``[x⁻, v⁻, a⁻]`` per joint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pkmctl.kernels import OBSERVER_STEP, Component
+
+
+@dataclass(frozen=True)
+class AlphaBetaGamma:
+    """α-β-γ observer gains (Table 5).
+
+    Parameters
+    ----------
+    alpha, beta, gamma : float
+        Update gains (dimensionless).
+    variant : str
+        ``"printed"`` (the paper's (19)–(20)) or ``"textbook"`` (carried acceleration).
+    """
+
+    alpha: float = field(default=0.95, metadata={"min": 0.0, "max": 2.0})
+    beta: float = field(default=0.5, metadata={"min": 0.0, "max": 4.0})
+    gamma: float = field(default=0.5, metadata={"min": 0.0, "max": 4.0})
+    variant: str = field(default="printed", metadata={"choices": ("printed", "textbook")})
+
+    kind = "alpha_beta_gamma"
+    oracle = False
+
+    def __post_init__(self) -> None:
+        rho = self.spectral_radius()
+        if rho >= 1.0:
+            raise ValueError(
+                f"the {self.variant} alpha-beta-gamma filter is unstable with alpha = {self.alpha}, "
+                f"beta = {self.beta}, gamma = {self.gamma} (spectral radius {rho:.4f} ≥ 1)")
+
+    def spectral_radius(self) -> float:
+        """Largest modulus of the estimation-error dynamics' eigenvalues (< 1: stable)."""
+        T = 1.0  # the error dynamics do not depend on T in these normalised gains
+        carry = 1.0 if self.variant == "textbook" else 0.0
+        g = 2.0 * self.gamma if self.variant == "textbook" else self.gamma
+        F = np.array([[1.0, T, T * T / 2], [0.0, 1.0, T], [0.0, 0.0, carry]])
+        K = np.array([self.alpha, self.beta / T, g / T**2])
+        A = F @ (np.eye(3) - np.outer(K, [1.0, 0.0, 0.0]))
+        return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+    def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
+        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        n = len(q0)
+        params = np.array([self.alpha, self.beta, self.gamma, Ts, float(self.variant == "textbook")])
+        names = tuple(f"{s}{i + 1}" for s in ("x_pred", "v_pred", "a_pred") for i in range(n))
+        return Component(f"alpha_beta_gamma ({self.variant})", alpha_beta_gamma_step, params,
+                         np.concatenate([q0, np.zeros(2 * n)]), names), np.zeros(n)
+
+
+@njit(OBSERVER_STEP, cache=True)
+def alpha_beta_gamma_step(op, state, q_m, tau_prev, ref, vhat):
+    """Innovation at sample k, output ``v⁺(k)``, prediction for k + 1."""
+    n = q_m.shape[0]
+    alpha, beta, gamma, T, textbook = op[0], op[1], op[2], op[3], op[4] > 0.0
+    for i in range(n):
+        xp, vp, ap = state[i], state[n + i], state[2 * n + i]
+        r = q_m[i] - xp
+        x = xp + alpha * r
+        v = vp + beta / T * r
+        a = ap + 2.0 * gamma / (T * T) * r if textbook else gamma / (T * T) * r
+        vhat[i] = v
+        state[i] = x + T * v + 0.5 * T * T * a
+        state[n + i] = v + T * a
+        state[2 * n + i] = a

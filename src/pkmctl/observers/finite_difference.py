@@ -1,0 +1,37 @@
+"""Backward finite difference of the encoder: ``v̂_k = (q_m,k − q_m,k−1)/T_s``.
+
+The baseline a practitioner tries first (not in the paper). Exact on ramps; on a quadratic it lags
+by half a sample (``v̂_k = q̇(t_k) − (T_s/2) q̈``); it passes quantization steps straight through as
+spikes of ``Δ/T_s``. State: ``q_m,k−1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pkmctl.kernels import OBSERVER_STEP, Component
+
+
+@dataclass(frozen=True)
+class FiniteDifference:
+    """Backward-difference velocity (no parameters)."""
+
+    kind = "finite_difference"
+    oracle = False
+
+    def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
+        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        n = len(q0)
+        return Component("finite_difference", finite_difference_step, np.array([Ts]),
+                         np.array(q0, dtype=float), tuple(f"q_m_prev{i + 1}" for i in range(n))), np.zeros(n)
+
+
+@njit(OBSERVER_STEP, cache=True)
+def finite_difference_step(op, state, q_m, tau_prev, ref, vhat):
+    """``(q_m,k − q_m,k−1)/T_s``."""
+    for i in range(q_m.shape[0]):
+        vhat[i] = (q_m[i] - state[i]) / op[0]
+        state[i] = q_m[i]

@@ -1,0 +1,76 @@
+"""Steady-state Kalman filter on a constant-acceleration model (a baseline, not in the paper).
+
+Per joint, state ``[q, q̇, q̈]`` with ``F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]``, measurement
+``H = [1, 0, 0]``, white-jerk process noise of spectral density ``jerk_psd`` (rad²/s⁵)::
+
+    Q = jerk_psd · [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]
+
+and measurement noise from the encoder's quantization, ``R = Δ²/12`` (uniform rounding error; a
+floor of ``(1e-9 rad)²`` for an ideal sensor). The gain is the steady-state one, from the discrete
+algebraic Riccati equation (SciPy), so the filter is a fixed-gain tracker: exact in steady state
+on quadratics. The estimate is the posterior ``q̇``. State: the posterior ``[q, q̇, q̈]`` per joint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy.linalg import solve_discrete_are
+
+from pkmctl.kernels import OBSERVER_STEP, Component
+
+
+def steady_state_gain(Ts: float, jerk_psd: float, resolution: float) -> np.ndarray:
+    """Steady-state Kalman gain ``K`` (3,) of the constant-acceleration model."""
+    T = Ts
+    F = np.array([[1, T, T * T / 2], [0, 1, T], [0, 0, 1]])
+    H = np.array([[1.0, 0.0, 0.0]])
+    Q = jerk_psd * np.array([[T**5 / 20, T**4 / 8, T**3 / 6],
+                             [T**4 / 8, T**3 / 3, T**2 / 2],
+                             [T**3 / 6, T**2 / 2, T]])
+    R = np.array([[max(resolution**2 / 12, 1e-18)]])
+    P = solve_discrete_are(F.T, H.T, Q, R)  # prior covariance
+    return (P @ H.T / (H @ P @ H.T + R)).ravel()
+
+
+@dataclass(frozen=True)
+class Kalman:
+    """Steady-state Kalman filter parameters.
+
+    Parameters
+    ----------
+    jerk_psd : float
+        Spectral density of the white jerk driving the model, rad²/s⁵. The default is sized for the
+        paper's 15–20 G moves (joint jerk of order 1e4 rad/s³ over 0.1 s).
+    """
+
+    jerk_psd: float = field(default=1e7, metadata={"gt": 0.0})
+
+    kind = "kalman"
+    oracle = False
+
+    def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
+        """The compiled filter at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        n = len(q0)
+        K = steady_state_gain(Ts, self.jerk_psd, resolution)
+        names = tuple(f"{s}{i + 1}" for s in ("q_est", "v_est", "a_est") for i in range(n))
+        return Component("kalman (steady state)", kalman_step, np.concatenate([[Ts], K]),
+                         np.concatenate([q0, np.zeros(2 * n)]), names), np.zeros(n)
+
+
+@njit(OBSERVER_STEP, cache=True)
+def kalman_step(op, state, q_m, tau_prev, ref, vhat):
+    """Predict with ``F``, correct with the steady-state gain, output the velocity."""
+    n = q_m.shape[0]
+    T, k0, k1, k2 = op[0], op[1], op[2], op[3]
+    for i in range(n):
+        q, v, a = state[i], state[n + i], state[2 * n + i]
+        qp = q + T * v + 0.5 * T * T * a
+        vp = v + T * a
+        r = q_m[i] - qp
+        state[i] = qp + k0 * r
+        state[n + i] = vp + k1 * r
+        state[2 * n + i] = a + k2 * r
+        vhat[i] = state[n + i]

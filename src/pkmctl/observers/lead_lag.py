@@ -1,0 +1,64 @@
+"""Lead-lag based velocity observer, the paper's (17)–(18): ``v̂ = p/(τ_1 p + 1) q_m``.
+
+Realisation: ``w`` is the first-order low-pass of the measurement, ``τ_1 ẇ = q_m − w``, and the
+estimate is ``v̂ = (q_m − w)/τ_1``, which has exactly the transfer function (17).
+
+Discretisation: **exact for a measurement that is linear between samples** (first-order hold)::
+
+    w_k = a w_{k−1} + (1 − a) q_{k−1} + (q_k − q_{k−1})(1 − τ_1(1 − a)/T_s),   a = e^{−T_s/τ_1}
+    v̂_k = (q_k − w_k)/τ_1
+
+Why: with ``τ_1 = 1 ms`` and ``T_s = 0.5 ms`` the filter pole is within two samples, where Tustin
+warps the response noticeably and a zero-order hold of the input adds half a sample of lag. The
+first-order-hold form is the exact sampled response to the piecewise-linear interpolation of the
+samples, so on a ramp ``q = ct`` it converges to ``v̂ = c`` exactly (error ∝ ``e^{−t/τ_1}``).
+State: ``[w, q_{k−1}]`` per joint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pkmctl.kernels import OBSERVER_STEP, Component
+
+
+@dataclass(frozen=True)
+class LeadLag:
+    """Lead-lag observer parameters (Table 5).
+
+    Parameters
+    ----------
+    tau_1 : float
+        Time constant τ_1, s.
+    """
+
+    tau_1: float = field(default=0.001, metadata={"gt": 0.0})
+
+    kind = "lead_lag"
+    oracle = False
+
+    def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
+        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        a = math.exp(-Ts / self.tau_1)
+        c = 1.0 - self.tau_1 * (1.0 - a) / Ts
+        n = len(q0)
+        names = tuple(f"w{i + 1}" for i in range(n)) + tuple(f"q_m_prev{i + 1}" for i in range(n))
+        return Component("lead_lag", lead_lag_step, np.array([self.tau_1, a, c]),
+                         np.concatenate([q0, q0]), names), np.zeros(n)
+
+
+@njit(OBSERVER_STEP, cache=True)
+def lead_lag_step(op, state, q_m, tau_prev, ref, vhat):
+    """One sample of the exactly discretised (17)."""
+    n = q_m.shape[0]
+    tau1, a, c = op[0], op[1], op[2]
+    for i in range(n):
+        prev = state[n + i]
+        w = a * state[i] + (1.0 - a) * prev + (q_m[i] - prev) * c
+        state[i] = w
+        state[n + i] = q_m[i]
+        vhat[i] = (q_m[i] - w) / tau1
