@@ -4,6 +4,8 @@
 * errors around the stop points: in every stop window (the first 50 ms of each dwell), the signed
   error of largest magnitude; for each of the two stop points, the worst over the cycles, mm;
 * RMS tracking error per axis, mm; peak ``|τ|`` per joint, N·m;
+* torque roughness: RMS of the change of applied torque from one period to the next, per joint,
+  N·m — a number for the paper's "more noisy / more oscillating / smoother" control signals;
 * velocity-estimation error: peak and RMS of ``|q̇̂ − q̇|``, also as a percentage of the velocity
   amplitude ``max |q̇|`` (the paper's 5 % claim).
 
@@ -88,5 +90,6 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray) -> dict:
                       "stop_point_errors_mm": stop_point_errors(t, e, windows),
                       "rms_mm": rms(e)}
     out["peak_abs_torque_Nm"] = np.max(np.abs(signals["tau"]), axis=0).tolist()
+    out["torque_roughness_Nm"] = np.sqrt(np.mean(np.diff(signals["tau"], axis=0) ** 2, axis=0)).tolist()
     out["velocity_estimation"] = velocity_estimation(signals["qdot"], signals["qdot_hat"])
     return out

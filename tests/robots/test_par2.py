@@ -164,3 +164,12 @@ def test_parameters_are_validated():
         Par2Geometry(l=1.0, L=0.5)
     assert Par2Geometry().x_p == pytest.approx(0.30)
     assert Par2().with_payload(1.5).dynamics.M_tp == pytest.approx(2.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(workspace, st.tuples(st.floats(-15, 15), st.floats(-15, 15)).map(np.array),
+       st.tuples(st.floats(-400, 400), st.floats(-400, 400)).map(np.array))
+def test_inverse_dynamics_inverts_forward_dynamics(X, qdot, qddot):
+    q = ROBOT.igm(X)
+    tau = ROBOT.inverse_dynamics(q[None], qdot[None], qddot[None])[0]
+    np.testing.assert_allclose(ROBOT.forward_dynamics(q, qdot, tau), qddot, atol=1e-9 * 400)

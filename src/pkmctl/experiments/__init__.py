@@ -19,9 +19,9 @@ def paper_scenario(name: str, overrides: list[str] | None = None) -> Scenario:
 
 
 def _experiments():
-    from pkmctl.experiments import stability, table4
+    from pkmctl.experiments import stability, table4, table6
 
-    return {"table4": table4.reproduce, "stability": stability.reproduce}
+    return {"table4": table4.reproduce, "table6": table6.reproduce, "stability": stability.reproduce}
 
 
 EXPERIMENTS = _experiments()

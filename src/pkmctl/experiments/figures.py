@@ -109,3 +109,57 @@ def torque_figure(runs: dict, path: Path, title: str) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def path_figure(runs: dict, path: Path, title: str) -> list[Path]:
+    """Figure 14: one-cycle path in the x–z plane (desired and measured), mm."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    first = next(iter(runs.values()))
+    mask = _one_cycle(first)
+    ax.plot(1e3 * first["X_d"][mask, 0], 1e3 * first["X_d"][mask, 1], "k-", lw=2.5, alpha=0.35,
+            label="desired")
+    for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
+        ax.plot(1e3 * run["X_measured"][mask, 0], 1e3 * run["X_measured"][mask, 1], linestyle=ls,
+                label=label)
+    ax.set(xlabel="x [mm]", ylabel="z [mm] (down)", title=title)
+    ax.invert_yaxis()
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def velocity_tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
+    """Figure 17: one-cycle joint velocity — desired, true, and each observer's estimate, rad/s."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    first = next(iter(runs.values()))
+    mask = _one_cycle(first)
+    t = first["t"][mask]
+    for i, ax in enumerate(axes):
+        ax.plot(t, first["qdot_d"][mask, i], "k-", lw=2.5, alpha=0.35, label="desired q̇_d")
+        for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
+            ax.plot(t, run["qdot_hat"][mask, i], linestyle=ls, label=f"estimate, {label}")
+        ax.set(xlabel="t [s]", ylabel=f"q̇_{i + 1} [rad/s]", title=f"{title}: motor {i + 1}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    return save_figure(fig, path)
+
+
+def velocity_error_figure(runs: dict, joint: int, path: Path, title: str, limit: float = 5.0) -> list[Path]:
+    """Figures 18–19: one-cycle velocity-estimation error of one motor, rad/s and % of amplitude."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    first = next(iter(runs.values()))
+    mask = _one_cycle(first)
+    amp = np.abs(first["qdot"][:, joint]).max()
+    for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
+        err = run["qdot_hat"][mask, joint] - run["qdot"][mask, joint]
+        ax.plot(run["t"][mask], 100 * err / amp, linestyle=ls, label=label)
+    for sign in (-1, 1):
+        ax.axhline(sign * limit, color="r", ls="--", lw=1,
+                   label=f"±{limit:g} % (paper)" if sign > 0 else None)
+    ax.set(xlabel="t [s]", ylabel="q̇̂ − q̇ [% of velocity amplitude]",
+           title=f"{title}: motor {joint + 1} (amplitude {amp:.2f} rad/s)")
+    sec = ax.secondary_yaxis("right", functions=(lambda p: p * amp / 100, lambda v: 100 * v / amp))
+    sec.set_ylabel("q̇̂ − q̇ [rad/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)

@@ -147,8 +147,6 @@ def reproduce(out: Path, progress=None, scenario=None) -> list[Path]:
                                                          "analysis": analysis}))
     written.append(out / "stability.md")
     written[-1].write_text(markdown(fig8, analysis), encoding="utf-8")
-    if progress:
-        progress(None)
     return written
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from pkmctl.experiments import figures, paper_scenario
 from pkmctl.experiments.output import markdown_table, write_csv, write_json
-from pkmctl.loop import simulate
+from pkmctl.experiments.runs import figure_links, simulate_all
 
 PAPER = {
     "PD": {"error_peaks_mm": {"x": [-44.6, 44.9], "z": [-11.7, 6.2]},
@@ -27,6 +27,13 @@ ROWS = (("error_peaks_mm", "x", "Error peaks (X) [mm]"),
         ("stop_point_errors_mm", "z", "Err. around stop points (Y, vertical) [mm]"))
 
 SCENARIOS = {"PD": "table4_pd", "DM": "table4_dm"}
+
+CAPTIONS = {
+    "fig09_trajectory_20G": "Figure 9: Par2 at the two stop points and the desired trajectory",
+    "fig11_tracking_pd_vs_dm_20G": "Figure 11: one-cycle task-space tracking, PD and DM, 20 G",
+    "fig12_errors_pd_vs_dm_20G": "Figure 12: task-space tracking errors, PD and DM, 20 G",
+    "fig13_torques_pd_vs_dm_20G": "Figure 13: one-cycle torques, PD and DM, 20 G",
+}
 
 
 def _cell(metric: str, pair: list[float]) -> str:
@@ -76,22 +83,15 @@ def reproduce(out: Path, progress=None) -> list[Path]:
     out : Path
         A (staging) folder to write into.
     progress : callable, optional
-        Called as ``progress(description)`` before each run and once at the end with ``None``.
+        Called as ``progress(description)`` before each run.
 
     Returns
     -------
     list of Path
         The files written.
     """
-    runs, metrics, written = {}, {}, []
-    for label, name in SCENARIOS.items():
-        if progress:
-            progress(f"Table 4: {label} + HGO at 20 G")
-        run = simulate(paper_scenario(name))
-        runs[label], metrics[label] = run, run.metrics()
-        written.append(run.save(out / f"{name}.npz"))
-    if progress:
-        progress(None)
+    scenarios = {label: paper_scenario(name) for label, name in SCENARIOS.items()}
+    runs, metrics, written = simulate_all(scenarios, out, progress, "Table 4: HGO, 20 G, ")
     dm = runs["DM"]
     header, md_rows, csv_rows = table(metrics)
     gains = dm.meta["gains_at"]
@@ -108,8 +108,6 @@ def reproduce(out: Path, progress=None) -> list[Path]:
         "z points down. The paper's values are from the real robot.\n",
         markdown_table(header, md_rows),
     ]
-    written.append(out / "table4.md")
-    written[-1].write_text("\n".join(doc), encoding="utf-8")
     written.append(write_csv(out / "table4.csv",
                              ["metric", "axis", "controller", "ours_1", "ours_2", "paper_1", "paper_2"],
                              csv_rows))
@@ -118,12 +116,12 @@ def reproduce(out: Path, progress=None) -> list[Path]:
         "peak_g_requested": dm.meta["peak_g_requested"],
         "peak_g_reference_measured": dm.meta["peak_g_sampled"],
         "runs": metrics, "paper": PAPER}))
-    robot = paper_scenario("table4_dm").robot.robot()
-    written += figures.trajectory_figure(dm, robot, out / "fig09_trajectory_20G")
-    written += figures.tracking_figure(runs, out / "fig11_tracking_pd_vs_dm_20G",
-                                       "One-cycle tracking, 20 G")
-    written += figures.error_figure(runs, out / "fig12_errors_pd_vs_dm_20G",
-                                    "Task-space tracking errors, 20 G")
-    written += figures.torque_figure(runs, out / "fig13_torques_pd_vs_dm_20G",
-                                     "One-cycle torques, 20 G")
-    return written
+    robot = scenarios["DM"].robot.robot()
+    figs = figures.trajectory_figure(dm, robot, out / "fig09_trajectory_20G")
+    figs += figures.tracking_figure(runs, out / "fig11_tracking_pd_vs_dm_20G", "One-cycle tracking, 20 G")
+    figs += figures.error_figure(runs, out / "fig12_errors_pd_vs_dm_20G", "Task-space tracking errors, 20 G")
+    figs += figures.torque_figure(runs, out / "fig13_torques_pd_vs_dm_20G", "One-cycle torques, 20 G")
+    doc.append(figure_links(figs, CAPTIONS))
+    written.append(out / "table4.md")
+    written[-1].write_text("\n".join(doc), encoding="utf-8")
+    return written + figs

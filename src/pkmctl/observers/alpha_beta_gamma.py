@@ -7,10 +7,10 @@ As printed (``variant = "printed"``, default)::
     update       x⁺ = x⁻ + α r,   v⁺ = v⁻ + (β/T) r,   a⁺ = (γ/T²) r
 
 — no acceleration is carried from one step to the next, so it is exact (in steady state) on ramps
-only; on a quadratic it keeps a constant velocity error. The textbook filter (``variant = "textbook"``) carries the acceleration,
-``a⁻(k+1) = a⁺(k)`` and ``a⁺ = a⁻ + (2γ/T²) r``, also exact on quadratics with zero steady-state
-innovation; with the paper's gains it is unstable (spectral radius 1.026), which ``__post_init__``
-rejects. The estimate handed to the controller is
+only; on a quadratic it keeps a constant velocity error. The textbook filter
+(``variant = "textbook"``) carries the acceleration, ``a⁻(k+1) = a⁺(k)`` and
+``a⁺ = a⁻ + (2γ/T²) r``, and is exact on quadratics; with the paper's gains it is unstable
+(spectral radius 1.026), which ``__post_init__`` rejects. The estimate handed to the controller is
 ``v⁺(k)``. Initialised at the known rest state. State: ``[x⁻, v⁻, a⁻]`` per joint.
 """
 

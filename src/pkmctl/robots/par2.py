@@ -290,6 +290,17 @@ class Par2:
         _raise_on_status(np.array([status]), q[None, :], "configuration q = ({:.6g}, {:.6g}) rad")
         return np.array([a1, a2])
 
+    def inverse_dynamics(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
+        """Torques (N·m) of the full model (2) that produce ``qddot`` at ``(q, qdot)``; rows (N, 2)."""
+        q, _ = _as_points(q, "q")
+        qdot, _ = _as_points(qdot, "qdot")
+        qddot, _ = _as_points(qddot, "qddot")
+        dyn, l = self.dynamics, self.geometry.l
+        J = self.jacobian(q)
+        cart = self.jdot_qdot(q, qdot) - np.array([0.0, dyn.g])
+        return (np.einsum("nij,nj->ni", self.inertia(q), qddot) - dyn.M_g * l * np.cos(q)
+                + dyn.M_tot * np.einsum("nji,nj->ni", J, cart) + dyn.f_v * qdot)
+
     def energy(self, q: np.ndarray, qdot: np.ndarray) -> float:
         """Total mechanical energy (kinetic + potential, z down), J."""
         q = np.asarray(q, dtype=float)
