@@ -35,6 +35,37 @@ def test_reproduce_table4_writes_the_table_beside_the_papers(table4):
     assert not [p for p in table4.parent.iterdir() if "staging" in p.name]
 
 
+def test_reproduce_all_writes_every_table_and_a_self_contained_report(tmp_path):
+    res = pkmctl("reproduce", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    for name in ("table4.md", "table6.md", "table6.csv", "observers.md", "stability.md",
+                 "fig18_velocity_error_motor1_15G.png", "fig08_f_of_s.png"):
+        assert (tmp_path / name).exists(), name
+    md = (tmp_path / "report.md").read_text()
+    for heading in ("## Table 4", "## Table 6", "## Velocity observers", "## Stability analysis",
+                    "## Deviations from the paper"):
+        assert heading in md
+    assert "[-1.47, 3.56]" in md  # the paper's value beside ours
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == md.count("](")
+    m = json.loads((tmp_path / "table6_metrics.json").read_text())
+    for label in ("ABG", "LL", "HGO"):
+        assert max(m["runs"][label]["velocity_estimation"]["peak_percent"]) < 5.0
+
+
+@pytest.mark.parametrize("kind", ["high_gain", "lead_lag", "alpha_beta_gamma", "finite_difference",
+                                  "kalman", "oracle"])
+def test_every_observer_is_selectable_with_set(tmp_path, kind):
+    from pkmctl.experiments import paper_scenario
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(paper_scenario("table6_hgo").to_toml())
+    res = pkmctl("run", str(sc), "--out", str(tmp_path / "o"), "--set", f"observer.kind={kind}",
+                 "--set", "trajectory.cycles=1", "--json")
+    assert res.returncode == 0, res.stderr
+    assert max(json.loads(res.stdout)["velocity_estimation"]["peak_percent"]) < 5.0
+
+
 def test_run_with_overrides_and_json(tmp_path):
     from pkmctl.experiments import paper_scenario
 

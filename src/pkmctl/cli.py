@@ -31,11 +31,12 @@ def _progress() -> Progress:
 
 @app.command()
 def reproduce(
-    experiment: Annotated[str, typer.Argument(help="Experiment to reproduce: table4 or all.")] = "all",
+    experiment: Annotated[str, typer.Argument(
+        help="Experiment: table4, table6, observers, stability, or all (with the report).")] = "all",
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
 ) -> None:
-    """Reproduce the paper's experiments: tables (Markdown, CSV), metrics (JSON), figures (PNG)."""
-    from pkmctl.experiments import EXPERIMENTS
+    """Reproduce the paper: tables (Markdown, CSV), metrics (JSON), figures (PNG), report (all)."""
+    from pkmctl.experiments import EXPERIMENTS, report
     from pkmctl.experiments.output import staged_output
 
     names = list(EXPERIMENTS) if experiment == "all" else [experiment]
@@ -44,15 +45,17 @@ def reproduce(
             raise PkmctlError(f"unknown experiment {name!r} (known: {', '.join(EXPERIMENTS)}, all)")
     written = []
     with staged_output(out) as stage, _progress() as bar:
-        task = bar.add_task("starting", total=None)
+        task = bar.add_task("starting", total=sum(EXPERIMENTS[n].steps for n in names))
+
+        def step(description: str) -> None:
+            bar.update(task, description=description)
+            bar.advance(task)
+
         for name in names:
-            def step(desc, _task=task):
-                if desc is None:
-                    return
-                bar.update(_task, description=desc)
-                bar.advance(_task)
-            written += EXPERIMENTS[name](stage, step)
-            bar.update(task, description=f"{name}: done")
+            written += EXPERIMENTS[name].run(stage, step)
+        if experiment == "all":
+            written += report.write(stage)
+        bar.update(task, description="done")
     for path in written:
         console.print(f"wrote {out / path.name}")
 

@@ -1,11 +1,13 @@
 """The paper's experiments: scenario files, and the code that turns runs into tables and figures.
 
-:data:`EXPERIMENTS` maps the names ``pkmctl reproduce`` accepts to their functions; each takes an
-output folder and a progress callback and returns the files it wrote.
+:data:`EXPERIMENTS` maps the names ``pkmctl reproduce`` accepts to :class:`Experiment` records;
+``pkmctl reproduce all`` runs them all and assembles the report (:mod:`pkmctl.experiments.report`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from importlib import resources
 
 from pkmctl.scenario import Scenario, load_scenario
@@ -18,11 +20,37 @@ def paper_scenario(name: str, overrides: list[str] | None = None) -> Scenario:
         return load_scenario(p, overrides)
 
 
-def _experiments():
-    from pkmctl.experiments import stability, table4, table6
+@dataclass(frozen=True)
+class Experiment:
+    """One reproducible experiment.
 
-    return {"table4": table4.reproduce, "table6": table6.reproduce, "stability": stability.reproduce}
+    Parameters
+    ----------
+    run : callable
+        ``run(out, progress) -> list[Path]``: writes its files into ``out``, calling
+        ``progress(description)`` ``steps`` times.
+    steps : int
+        Progress steps (simulations or analyses) it reports.
+    title : str
+        What it reproduces.
+    """
+
+    run: Callable
+    steps: int
+    title: str
+
+
+def _experiments() -> dict[str, Experiment]:
+    from pkmctl.experiments import observer_analysis, stability, table4, table6
+
+    return {
+        "table4": Experiment(table4.reproduce, 2, "Table 4 and Figures 9, 11–13: PD vs DM at 20 G"),
+        "table6": Experiment(table6.reproduce, 5, "Table 6 and Figures 14–21: observers at 15 G"),
+        "observers": Experiment(observer_analysis.reproduce, observer_analysis.STEPS,
+                                "Observer frequency responses and encoder-resolution study"),
+        "stability": Experiment(stability.reproduce, 1, "Section 5: Figure 8 and the bound (57)"),
+    }
 
 
 EXPERIMENTS = _experiments()
-"""Experiment functions by name."""
+"""Experiments by the name ``pkmctl reproduce`` accepts."""
