@@ -40,6 +40,37 @@ def move_frequencies(traj) -> dict[str, float]:
             "2nd harmonic (2/T)": 2 / traj.duration, "3rd harmonic (3/T)": 3 / traj.duration}
 
 
+def _frequency_figure(freq: dict, at: np.ndarray, out: Path) -> list[Path]:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for label, r in freq.items():
+        a1.semilogx(r["freq_hz"], r["gain"], label=label)
+        a2.semilogx(r["freq_hz"], r["phase_lag_deg"], label=label)
+    for ax in (a1, a2):
+        for f in at:
+            ax.axvline(f, color="0.8", lw=0.8)
+        ax.grid(alpha=0.3, which="both")
+    a1.axhline(1.0, color="k", lw=0.8)
+    a1.set(ylabel="|Ĥ(jω)| / ω (1 = ideal)",
+           title="Position → velocity estimate against the ideal differentiator jω")
+    a2.set(xlabel="frequency [Hz] (grey: frequencies of the 15 G and 20 G moves)",
+           ylabel="phase lag [deg]")
+    a1.legend(fontsize=8)
+    return figures.save_figure(fig, out / "observers_frequency_response")
+
+
+def _resolution_figure(res: dict, out: Path) -> list[Path]:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, (g, by_obs) in zip(axes, res.items(), strict=True):
+        for label, r in by_obs.items():
+            ax.loglog(r["counts"], r["rms_percent"], "o-", ms=3, label=label)
+        ax.axvline(8192, color="r", ls=":", label="Par2 (8192 counts/rev)")
+        ax.set(xlabel="encoder counts per motor revolution (gear 21)", title=f"{g} reference, open loop")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("RMS velocity error [% of amplitude]")
+    axes[0].legend(fontsize=8)
+    return figures.save_figure(fig, out / "observers_error_vs_resolution")
+
+
 def reproduce(out: Path, progress=None) -> list[Path]:
     """Write ``observers.md``, ``observers.json`` and the two figures into ``out``."""
     sc15 = paper_scenario("table6_hgo")
@@ -60,31 +91,7 @@ def reproduce(out: Path, progress=None) -> list[Path]:
     res = {g: {label: resolution_study(o, robot, ref, Ts, COUNTS, sc15.robot.gear_ratio)
                for label, o in obs.items()} for g, ref in refs.items()}
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    for label, r in freq.items():
-        a1.semilogx(r["freq_hz"], r["gain"], label=label)
-        a2.semilogx(r["freq_hz"], r["phase_lag_deg"], label=label)
-    for ax in (a1, a2):
-        for f in at:
-            ax.axvline(f, color="0.8", lw=0.8)
-        ax.grid(alpha=0.3, which="both")
-    a1.axhline(1.0, color="k", lw=0.8)
-    a1.set(ylabel="|Ĥ(jω)| / ω (1 = ideal)", title="Position → velocity estimate against the ideal differentiator jω")
-    a2.set(xlabel="frequency [Hz] (grey: frequencies of the 15 G and 20 G moves)", ylabel="phase lag [deg]")
-    a1.legend(fontsize=8)
-    figs = figures.save_figure(fig, out / "observers_frequency_response")
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-    for ax, (g, by_obs) in zip(axes, res.items(), strict=True):
-        for label, r in by_obs.items():
-            ax.loglog(r["counts"], r["rms_percent"], "o-", ms=3, label=label)
-        ax.axvline(8192, color="r", ls=":", label="Par2 (8192 counts/rev)")
-        ax.set(xlabel="encoder counts per motor revolution (gear 21)", title=f"{g} reference, open loop")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_ylabel("RMS velocity error [% of amplitude]")
-    axes[0].legend(fontsize=8)
-    figs += figures.save_figure(fig, out / "observers_error_vs_resolution")
-
+    figs = _frequency_figure(freq, at, out) + _resolution_figure(res, out)
     rows = [[label] + [f"{points[label]['gain'][i]:.4f} / {points[label]['phase_lag_deg'][i]:.2f}°"
                        for i in range(at.size)] for label in obs]
     i8192 = COUNTS.index(8192)
