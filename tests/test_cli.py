@@ -110,12 +110,16 @@ def test_existing_results_survive_a_failed_run(tmp_path, table4):
 
 
 def test_stability_prints_figure8_numbers_and_the_assumption_check(tmp_path):
-    res = pkmctl("stability", "--out", str(tmp_path), "--json")
+    res = pkmctl("stability", "--out", str(tmp_path), "--json", "--box", "-0.27,0.27,0.85,0.95")
     assert res.returncode == 0, res.stderr
     data = json.loads(res.stdout)
+    box = data["analysis"]["workspace_box"]
+    assert 0.2 < box["C_m_kgm2"] < box["C_M_kgm2"] < 0.4
     assert data["figure8"]["1"]["positive_interval_end"] == 3.0
     hgo = data["analysis"]["cases"]["high_gain observer"]
     assert "d_bar_above_d_max" in hgo["assumptions"]
     assert (tmp_path / "fig08_f_of_s.png").exists()
     res = pkmctl("stability", "--out", str(tmp_path / "x"), "--set", "controller.kind=pd")
     assert res.returncode == 2 and "Dual Mode" in res.stderr
+    res = pkmctl("stability", "--out", str(tmp_path / "y"), "--box", "1,0,2")
+    assert res.returncode == 2 and "--box expects" in res.stderr

@@ -91,6 +91,16 @@ def run(
                       f"z {m['error_peaks_mm']['z']} mm; results in {out}/")
 
 
+def _parse_box(text: str) -> tuple[float, float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4 or not (values[0] < values[1] and values[2] < values[3]):
+        raise PkmctlError(f"--box expects x_min,x_max,z_min,z_max in m with min < max, got {text!r}")
+    return values
+
+
 @app.command()
 def stability(
     scenario: Annotated[Path | None, typer.Argument(
@@ -99,6 +109,8 @@ def stability(
     set_: Annotated[list[str] | None, typer.Option(
         "--set", help="Override a key: section.key=value (repeatable).")] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print the numbers as JSON on stdout.")] = False,
+    box: Annotated[str | None, typer.Option(
+        help="Also bound the inertia over a workspace box: x_min,x_max,z_min,z_max in m.")] = None,
 ) -> None:
     """Section 5: Figure 8's numbers (38)–(41), Proposition 1's assumptions, bound (57) vs simulation."""
     from pkmctl.experiments import paper_scenario
@@ -107,8 +119,9 @@ def stability(
     from pkmctl.scenario import load_scenario
 
     sc = load_scenario(scenario, set_ or []) if scenario else paper_scenario("table4_dm", set_ or [])
+    bounds = _parse_box(box) if box else None
     with staged_output(out) as stage:
-        report.reproduce(stage, scenario=sc)
+        report.reproduce(stage, scenario=sc, box=bounds)
         text = (stage / "stability.json").read_text() if json_ else (stage / "stability.md").read_text()
     print(text)
 

@@ -113,6 +113,11 @@ def markdown(fig8: dict, analysis: dict | None) -> str:
     doc = ["# Stability analysis (section 5)\n", "## Figure 8 (d_max = 200 N·m)\n",
            markdown_table(["configuration", "d̄ [N·m]", "ε [rad/s]", "f ≥ 0 up to ‖s‖ [rad/s]",
                            "‖s‖_M (38) [rad/s]", "c(d̄) (39)", "f_max (41)"], rows)]
+    if analysis and "workspace_box" in analysis:
+        b = analysis["workspace_box"]
+        doc.append(f"Inertia bounds over the workspace box x ∈ [{b['box_m'][0]:g}, {b['box_m'][1]:g}] m, "
+                   f"z ∈ [{b['box_m'][2]:g}, {b['box_m'][3]:g}] m: C_m = {b['C_m_kgm2']:.4g} kg·m², "
+                   f"C_M = {b['C_M_kgm2']:.4g} kg·m².\n")
     if analysis:
         doc.append("## Proposition 1 on the simulated run\n")
         doc.append(f"Joint-side gains: {analysis['controller_joint_side']}\n")
@@ -132,14 +137,29 @@ def markdown(fig8: dict, analysis: dict | None) -> str:
     return "\n".join(doc) + "\n"
 
 
-def reproduce(out: Path, progress=None, scenario=None) -> list[Path]:
-    """Write the stability report (JSON, Markdown, figures) for ``scenario`` (default Table 4 DM)."""
+def reproduce(out: Path, progress=None, scenario=None, box=None) -> list[Path]:
+    """Write the stability report (JSON, Markdown, figures) for ``scenario`` (default Table 4 DM).
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write into.
+    progress : callable, optional
+        Called once, before the simulations.
+    scenario : Scenario, optional
+        A Dual Mode scenario; default the Table 4 DM one.
+    box : tuple of float, optional
+        ``(x_min, x_max, z_min, z_max)`` in m: also report ``C_m, C_M`` over that workspace box.
+    """
     if progress:
         progress("Stability: Figure 8 and bound (57) against simulation")
     fig8, written = figure8(out)
     scenario = scenario or paper_scenario("table4_dm")
     analysis, bound, more = bound_versus_simulation(scenario, out)
     written += more
+    if box is not None:
+        C_m, C_M = sa.inertia_bounds_box(scenario.robot.robot(), box[:2], box[2:])
+        analysis["workspace_box"] = {"box_m": list(box), "C_m_kgm2": C_m, "C_M_kgm2": C_M}
     if bound is not None:
         analysis["design_curves"], more = design_curves(bound, out)
         written += more
