@@ -62,3 +62,19 @@ def test_quantized_measurement_keeps_the_error_within_the_papers_5_percent(motio
 def test_estimate_saturation_clips():
     run = simulate(Scenario(observer=HighGain(v_max=3.0)))
     assert np.abs(run["qdot_hat"]).max() <= 3.0 + 1e-12
+
+
+def test_with_the_true_model_the_error_is_only_the_sampling_and_falls_as_ts_squared():
+    from pkmctl.observers.driver import observe
+    from pkmctl.scenario import SimulationConfig
+
+    errors = []
+    for Ts in (5e-4, 2.5e-4):
+        run = simulate(Scenario(observer=TrueVelocity(), sensor=SensorConfig(quantize=False),
+                                simulation=SimulationConfig(Ts=Ts)))
+        comp, v0 = HighGain(model="full").build(Par2(), Ts, run["q"][0])
+        rows = np.hstack([run["q_d"], run["qdot_d"], run["qddot_d"]])
+        est = observe(comp, v0, run["q"], run["tau"], rows)
+        errors.append(np.abs(est - run["qdot"])[run["t"] > 0.05].max())
+    assert errors[0] < 1e-4 * np.abs(run["qdot"]).max()
+    assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.15)
