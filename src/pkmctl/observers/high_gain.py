@@ -16,7 +16,7 @@ The estimate handed to the controller is ``q̇̂ = x̂_2 + q̇_d``.
 Model: the paper's **simplified** one by default (diagonal ``I_a``, no plate, gravity of the arms and
 viscous friction: (12)–(13)), or the full model (2). ``τ^s`` is the saturated torque, which prevents
 peaking. Sample semantics: at ``t_k`` the observer integrates its ODE over ``[t_{k−1}, t_k]`` with
-RK4 (``substeps`` steps) under the torque of the previous period (which was held over exactly that
+RK4 (``substeps`` steps, default 1) under the torque of the previous period (which was held over exactly that
 interval), with the measurement interpolated linearly between ``q_m,k−1`` and ``q_m,k`` (both known
 at ``t_k``; holding either one instead biases the estimate by ``O(T_s)``: about 1 % of the velocity
 amplitude at 20 G), then outputs ``q̇̂(t_k)``, optionally clipped to ``±v_max``. State:
@@ -49,7 +49,9 @@ class HighGain:
     model : str
         ``"simplified"`` (the paper's, default) or ``"full"``.
     substeps : int
-        RK4 steps per sampling period for the observer ODE.
+        RK4 steps per sampling period for the observer ODE. The default 1 is chosen by
+        measurement: on the Table 4 run it is within 2.8e-5 rad/s of 64 substeps, against an
+        estimation error of 0.42 rad/s.
     v_max : float
         Clip the estimate to ``±v_max`` rad/s; 0 disables.
     """
@@ -58,7 +60,7 @@ class HighGain:
     alpha_1: float = field(default=1.0, metadata={"min": 0.0})
     alpha_2: float = field(default=1.0, metadata={"min": 0.0})
     model: str = field(default="simplified", metadata={"choices": ("simplified", "full")})
-    substeps: int = field(default=4, metadata={"min": 1, "max": 1000})
+    substeps: int = field(default=1, metadata={"min": 1, "max": 1000})
     v_max: float = field(default=0.0, metadata={"min": 0.0})
 
     kind = "high_gain"

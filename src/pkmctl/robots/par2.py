@@ -360,11 +360,16 @@ def igm_point(p, x, z):
 @njit(cache=True)
 def dgm_point(p, q1, q2):
     """DGM of one configuration: ``(x, z, status)``."""
+    return _dgm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2))
+
+
+@njit(cache=True)
+def _dgm_cs(p, c1, s1, c2, s2):
     l, L = p[P_L_ARM], p[P_L_FOREARM]
-    a1x = p[P_C1X] + l * math.cos(q1)
-    a1z = l * math.sin(q1)
-    a2x = p[P_C2X] + l * math.cos(q2)
-    a2z = l * math.sin(q2)
+    a1x = p[P_C1X] + l * c1
+    a1z = l * s1
+    a2x = p[P_C2X] + l * c2
+    a2z = l * s2
     ex, ez = a2x - a1x, a2z - a1z
     dist = math.sqrt(ex * ex + ez * ez)
     h = 0.5 * dist
@@ -373,15 +378,19 @@ def dgm_point(p, q1, q2):
     nx, nz = -ez / dist, ex / dist
     if nz < 0.0:
         nx, nz = -nx, -nz
-    s = math.sqrt(L * L - h * h)
-    return 0.5 * (a1x + a2x) + s * nx, 0.5 * (a1z + a2z) + s * nz, OK
+    r = math.sqrt(L * L - h * h)
+    return 0.5 * (a1x + a2x) + r * nx, 0.5 * (a1z + a2z) + r * nz, OK
 
 
 @njit(cache=True)
 def forearm_terms(p, q1, q2, x, z):
     """Forearm vectors ``u_i`` and ``b_i = u_iᵀ v_i``: ``(u1x, u1z, u2x, u2z, b1, b2, detA)``."""
+    return _forearm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2), x, z)
+
+
+@njit(cache=True)
+def _forearm_cs(p, c1, s1, c2, s2, x, z):
     l = p[P_L_ARM]
-    c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     u1x, u1z = x - p[P_C1X] - l * c1, z - l * s1
     u2x, u2z = x - p[P_C2X] - l * c2, z - l * s2
     b1 = l * (-u1x * s1 + u1z * c1)
@@ -395,10 +404,11 @@ def kinematics_point(p, q1, q2, d1, d2):
 
     Returns ``(x, z, J00, J01, J10, J11, jx, jz, status)`` with ``(jx, jz) = J̇_m q̇``.
     """
-    x, z, st = dgm_point(p, q1, q2)
+    c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
+    x, z, st = _dgm_cs(p, c1, s1, c2, s2)
     if st != OK:
         return x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, st
-    u1x, u1z, u2x, u2z, b1, b2, det = forearm_terms(p, q1, q2, x, z)
+    u1x, u1z, u2x, u2z, b1, b2, det = _forearm_cs(p, c1, s1, c2, s2, x, z)
     scale = p[P_L_FOREARM] * p[P_L_FOREARM]
     if abs(det) < _SINGULAR_TOL * scale:
         return x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, PARALLEL_SINGULAR
@@ -410,7 +420,6 @@ def kinematics_point(p, q1, q2, d1, d2):
     xd = J00 * d1 + J01 * d2
     zd = J10 * d1 + J11 * d2
     l = p[P_L_ARM]
-    c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     # c_i = (u_iᵀ w_i) q̇_i² + ‖Ẋ − v_i q̇_i‖²,  J̇q̇ = −A⁻¹ c
     r1x, r1z = xd + l * s1 * d1, zd - l * c1 * d1
     r2x, r2z = xd + l * s2 * d2, zd - l * c2 * d2
@@ -508,4 +517,30 @@ def jdot_qdot_batch(p, Q, Qd, out):
     for k in range(Q.shape[0]):
         r = kinematics_point(p, Q[k, 0], Q[k, 1], Qd[k, 0], Qd[k, 1])
         out[k, 0], out[k, 1], status[k] = r[6], r[7], r[8]
+    return status
+
+
+@njit(cache=True)
+def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):
+    """Joint references of REFERENCE §2 for every row: ``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``,
+    ``q̈ = J⁻¹(Ẍ − J̇q̇)``, and the 2-norm condition number of ``J_m``; returns row statuses."""
+    status = np.zeros(X.shape[0], dtype=np.int64)
+    for k in range(X.shape[0]):
+        q1, q2, st = igm_point(p, X[k, 0], X[k, 1])
+        if st == OK:
+            _, _, a, b, c, d, _, _, st = kinematics_point(p, q1, q2, 0.0, 0.0)
+        status[k] = st
+        if st != OK:
+            continue
+        det = a * d - b * c
+        d1 = (d * Xd[k, 0] - b * Xd[k, 1]) / det
+        d2 = (-c * Xd[k, 0] + a * Xd[k, 1]) / det
+        jx, jz = kinematics_point(p, q1, q2, d1, d2)[6:8]
+        rx, rz = Xdd[k, 0] - jx, Xdd[k, 1] - jz
+        Q[k, 0], Q[k, 1], Qd[k, 0], Qd[k, 1] = q1, q2, d1, d2
+        Qdd[k, 0] = (d * rx - b * rz) / det
+        Qdd[k, 1] = (-c * rx + a * rz) / det
+        s = a * a + b * b + c * c + d * d
+        root = math.sqrt(max(s * s - 4.0 * det * det, 0.0))
+        cond[k] = math.sqrt((s + root) / max(s - root, 1e-300))
     return status

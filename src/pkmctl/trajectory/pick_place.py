@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pkmctl.errors import KinematicsError, ScenarioError
-from pkmctl.robots.par2 import G_EARTH
+from pkmctl.robots.par2 import G_EARTH, joint_reference_batch, status_text
 from pkmctl.trajectory.profiles import Profile
 
 
@@ -208,20 +208,18 @@ def sample_reference(traj: PickAndPlace, robot, Ts: float) -> Reference:
     n = int(round(traj.total_time / Ts))
     t = np.arange(n) * Ts
     X, Xd, Xdd = traj.cartesian(t)
-    try:
-        q = robot.igm(X)
-    except KinematicsError as err:
-        k = err.index or 0
-        raise KinematicsError(f"trajectory at t = {t[k]:.4f} s: {err}") from None
-    Jinv = robot.jacobian_inverse(q)
-    cond = robot.condition_number(q)
+    q, qd, qdd, cond = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.zeros(n))
+    status = joint_reference_batch(robot.packed(), X, Xd, Xdd, q, qd, qdd, cond)
+    bad = np.flatnonzero(status)
+    if bad.size:
+        k = bad[0]
+        raise KinematicsError(f"trajectory at t = {t[k]:.4f} s: point X = ({X[k, 0]:.6g}, {X[k, 1]:.6g}) m "
+                              f"{status_text(status[k])}")
     worst = int(np.argmax(cond))
     if cond[worst] > traj.max_condition:
         raise KinematicsError(
             f"trajectory at t = {t[worst]:.4f} s: point X = ({X[worst, 0]:.4g}, {X[worst, 1]:.4g}) m has "
             f"cond(J_m) = {cond[worst]:.3g} above trajectory.max_condition = {traj.max_condition:g}")
-    qd = np.einsum("nij,nj->ni", Jinv, Xd)
-    qdd = np.einsum("nij,nj->ni", Jinv, Xdd - robot.jdot_qdot(q, qd))
     c = Profile(traj.profile).peak_acceleration
     analytic = traj.length * c / traj.duration**2 / G_EARTH
     return Reference(

@@ -13,6 +13,7 @@ Cartesian acceleration is ``S·s''(t/T)/T²``, so its peak is ``S·c/T²`` with 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -45,22 +46,28 @@ class Profile:
         if self.name == "cycloidal":
             w = 2 * math.pi
             return (tau - np.sin(w * tau) / w, 1 - np.cos(w * tau), w * np.sin(w * tau))
-        poly = _POLYS[self.name]
-        return poly(tau), poly.deriv(1)(tau), poly.deriv(2)(tau)
+        poly, d1, d2 = _DERIVS[self.name]
+        return poly(tau), d1(tau), d2(tau)
 
     @property
     def peak_acceleration(self) -> float:
         """``c = max |s''(τ)|`` over [0, 1], found exactly from the roots of ``s'''``."""
-        if self.name == "cycloidal":
-            return 2 * math.pi
-        poly = _POLYS[self.name]
-        acc, jerk = poly.deriv(2), poly.deriv(3)
-        cands = [0.0, 1.0] + [r.real for r in jerk.roots() if abs(r.imag) < 1e-12 and 0 <= r.real <= 1]
-        return float(max(abs(acc(c)) for c in cands))
+        return _peak_acceleration(self.name)
 
 
 _POLYS = {
     "quintic": Polynomial([0, 0, 0, 10, -15, 6]),
     "septic": Polynomial([0, 0, 0, 0, 35, -84, 70, -20]),
 }
+_DERIVS = {name: (p, p.deriv(1), p.deriv(2)) for name, p in _POLYS.items()}
 PROFILES = (*_POLYS, "cycloidal")
+
+
+@functools.cache
+def _peak_acceleration(name: str) -> float:
+    if name == "cycloidal":
+        return 2 * math.pi
+    poly = _POLYS[name]
+    acc, jerk = poly.deriv(2), poly.deriv(3)
+    cands = [0.0, 1.0] + [r.real for r in jerk.roots() if abs(r.imag) < 1e-12 and 0 <= r.real <= 1]
+    return float(max(abs(acc(c)) for c in cands))
