@@ -7,7 +7,9 @@ stderr and exits with code 2; nothing half-written is left in ``--out``.
 from __future__ import annotations
 
 import json
+import os
 import sys
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -89,6 +91,70 @@ def run(
         m = metrics["measured"]
         console.print(f"{sc.name}: error peaks x {m['error_peaks_mm']['x']} mm, "
                       f"z {m['error_peaks_mm']['z']} mm; results in {out}/")
+
+
+@app.command()
+def sweep(
+    scenario: Annotated[Path, typer.Argument(help="Base scenario (TOML).")],
+    out: Annotated[Path, typer.Option(help="Output folder (rerun the same command to resume).")] = Path(
+        "sweep"),
+    grid: Annotated[list[str] | None, typer.Option(
+        help="section.key=v1,v2,... or section.key=start:stop:count (repeatable; product).")] = None,
+    sample: Annotated[list[str] | None, typer.Option(
+        help="section.key=uniform(a,b) or section.key=normal(m,s) (repeatable; Monte Carlo).")] = None,
+    n: Annotated[int, typer.Option(min=1, help="Monte Carlo draws per grid point.")] = 100,
+    seed: Annotated[int, typer.Option(help="Seed of the Monte Carlo draws.")] = 0,
+    workers: Annotated[int, typer.Option(min=1, help="Local worker processes.")] = os.cpu_count() or 1,
+    scheduler: Annotated[str | None, typer.Option(
+        help="Dask scheduler address, e.g. tcp://127.0.0.1:8786, instead of local processes.")] = None,
+    keep_signals: Annotated[bool, typer.Option(help="Also save every run's signals (.npz).")] = False,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="Override a key of the base scenario: section.key=value (repeatable).")] = None,
+) -> None:
+    """Sweep parameters or sample them (Monte Carlo); one row per run in DIR/sweep.parquet."""
+    from rich.progress import MofNCompleteColumn, TimeRemainingColumn
+
+    from pkmctl import sweep as sweeps
+    from pkmctl.scenario import load_scenario_data
+
+    base = load_scenario_data(scenario, set_ or [])
+    spec = sweeps.SweepSpec([sweeps.parse_grid(g) for g in grid or []],
+                            [sweeps.parse_sample(s) for s in sample or []],
+                            n if sample else 1, seed)
+    bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("{task.fields[rate]}"), TimeRemainingColumn(), console=console,
+                   disable=not console.is_terminal)
+    start = time.perf_counter()
+    state = {"first": None}
+
+    def progress(done: int, total: int) -> None:
+        if state["first"] is None:
+            state["first"] = done
+            task = bar.add_task("sweep", total=total, rate="")
+            state["task"] = task
+        elapsed = time.perf_counter() - start
+        rate = (done - state["first"]) / elapsed if elapsed > 0 else 0.0
+        bar.update(state["task"], completed=done, rate=f"{rate:.0f} runs/s")
+
+    try:
+        with bar:
+            result = sweeps.run_sweep(base, spec, out, workers=workers, scheduler=scheduler,
+                                      keep_signals=keep_signals, progress=progress)
+    except KeyboardInterrupt:
+        done = len(sweeps.read_rows(out / "rows"))
+        print(f"pkmctl: interrupted: {done} finished runs are saved in {out}/rows; run the same "
+              "command again to resume", file=sys.stderr)
+        sys.exit(130)
+    except PkmctlError:
+        raise
+    except Exception as err:  # a killed worker, a lost cluster: the finished runs are saved
+        done = len(sweeps.read_rows(out / "rows")) if (out / "rows").exists() else 0
+        print(f"pkmctl: sweep stopped ({type(err).__name__}: {' '.join(str(err).split())[:200]}); "
+              f"{done} finished runs are saved; run the same command again to resume", file=sys.stderr)
+        sys.exit(1)
+    elapsed = time.perf_counter() - start
+    console.print(f"{result.total} runs ({result.skipped} already done, {result.ran} run now in "
+                  f"{elapsed:.1f} s, {result.failed} failed); results in {out}/sweep.parquet")
 
 
 def _parse_box(text: str) -> tuple[float, float, float, float]:

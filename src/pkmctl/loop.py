@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
+from numba import njit, prange, types
 
 from pkmctl.kernels import CONTROLLER_STEP, OBSERVER_STEP, PLANT_CHECK, PLANT_DERIV, PLANT_SENSE
 
@@ -123,6 +123,34 @@ def closed_loop(deriv, sense, check, pp, x0,
     return OK, steps, 0
 
 
+_T = types.float64[:, :, ::1]
+BATCH_SIGNATURE = types.void(
+    types.FunctionType(PLANT_DERIV), types.FunctionType(PLANT_SENSE),
+    types.FunctionType(PLANT_CHECK), _M, _M,
+    types.FunctionType(OBSERVER_STEP), _M, _M, _M,
+    types.FunctionType(CONTROLLER_STEP), _M, _M,
+    _T, types.float64, _I, _M, _I, types.float64, _I,
+    _T, _T, _T, _T, _T, _T, types.int64[:, ::1],
+)
+
+
+@njit(BATCH_SIGNATURE, cache=True, parallel=True)
+def closed_loop_batch(deriv, sense, check, PP, X0, obs_step, OP, OS, VHAT0, ctrl_step, CP, CS,
+                      REFS, Ts, substeps, TAU_MAX, delay, delta, oracle,
+                      LX, LQM, LV, LTAU, LOS, LCS, STATUS):
+    """:func:`closed_loop` for a batch of runs that share their components' kinds and shapes.
+
+    Every argument that differs between runs has the run along its first axis; runs are spread
+    over Numba's threads (``prange``), so one call costs one dispatch however many runs it holds.
+    ``STATUS[r] = (status, k, code)`` of run ``r``.
+    """
+    for r in prange(PP.shape[0]):
+        st, k, code = closed_loop(deriv, sense, check, PP[r], X0[r], obs_step, OP[r], OS[r], VHAT0[r],
+                                  ctrl_step, CP[r], CS[r], REFS[r], Ts, substeps, TAU_MAX[r], delay,
+                                  delta, oracle, LX[r], LQM[r], LV[r], LTAU[r], LOS[r], LCS[r])
+        STATUS[r, 0], STATUS[r, 1], STATUS[r, 2] = st, k, code
+
+
 def integrate_held(deriv, pp, x0, tau, Ts, substeps):
     """Open-loop replay: integrate the plant over periods with the torques ``tau`` (N, n) held.
 
@@ -184,9 +212,6 @@ def run_compiled(scenario, parts: dict) -> dict[str, np.ndarray]:
     DivergenceError
         When the run leaves the valid state space; says when and why.
     """
-    from pkmctl.errors import DivergenceError
-    from pkmctl.robots.par2 import status_text
-
     ref = parts["reference"]
     rows = ref.joint_rows()
     N, n = rows.shape[0], parts["vhat0"].shape[0]
@@ -205,12 +230,86 @@ def run_compiled(scenario, parts: dict) -> dict[str, np.ndarray]:
         logs["x"], logs["q_m"], logs["qdot_hat"], logs["tau_all"], logs["observer_state"],
         logs["controller_state"])
     if status != OK:
-        why = _WHY.get(status) or f"the robot's configuration {status_text(code)}"
-        q = logs["x"][max(k - 1, 0), :n]
-        raise DivergenceError(
-            f"run {scenario.name!r} diverged at t = {ref.t[k]:.4f} s (period {k}): {why}; last valid "
-            f"joints q = ({', '.join(f'{v:.4g}' for v in q)}) rad")
+        raise divergence(scenario, parts, logs, status, k, code)
     return logs
+
+
+def divergence(scenario, parts: dict, logs: dict, status: int, k: int, code: int):
+    """The :class:`~pkmctl.errors.DivergenceError` saying when and why a run stopped."""
+    from pkmctl.errors import DivergenceError
+    from pkmctl.robots.par2 import status_text
+
+    why = _WHY.get(status) or f"the robot's configuration {status_text(code)}"
+    n = parts["vhat0"].shape[0]
+    q = logs["x"][max(k - 1, 0), :n]
+    return DivergenceError(
+        f"run {scenario.name!r} diverged at t = {parts['reference'].t[k]:.4f} s (period {k}): {why}; "
+        f"last valid joints q = ({', '.join(f'{v:.4g}' for v in q)}) rad")
+
+
+def _batch_key(scenario, parts: dict) -> tuple:
+    plant, obs, ctrl = parts["plant"], parts["observer"], parts["controller"]
+    return (id(plant.step), id(parts["sense"]), id(parts["check"]), id(obs.step), id(ctrl.step),
+            parts["reference"].t.size, plant.params.size, plant.state0.size, obs.params.size,
+            obs.state0.size, ctrl.params.size, ctrl.state0.size, scenario.simulation.Ts,
+            scenario.plant.substeps, scenario.plant.delay_samples, parts["delta"],
+            int(scenario.observer.oracle))
+
+
+def run_batch(scenarios: list) -> list:
+    """Simulate many scenarios with one compiled call per group of compatible runs.
+
+    Returns
+    -------
+    list
+        For each scenario, its :class:`~pkmctl.run.Run`, or the exception that stopped it
+        (:class:`~pkmctl.errors.KinematicsError` before simulating, ``DivergenceError`` after).
+    """
+    from pkmctl.errors import KinematicsError
+
+    results: list = [None] * len(scenarios)
+    groups: dict[tuple, list[int]] = {}
+    prepared = {}
+    for i, sc in enumerate(scenarios):
+        try:
+            prepared[i] = prepare(sc)
+        except KinematicsError as err:
+            results[i] = err
+            continue
+        groups.setdefault(_batch_key(sc, prepared[i]), []).append(i)
+    for members in groups.values():
+        for i, logs, (status, k, code) in zip(members, *_run_group([prepared[i] for i in members],
+                                                                   scenarios[members[0]]), strict=True):
+            sc, parts = scenarios[i], prepared[i]
+            results[i] = (assemble_run(sc, parts, logs) if status == OK
+                          else divergence(sc, parts, logs, status, k, code))
+    return results
+
+
+def _run_group(group: list[dict], scenario) -> tuple[list[dict], np.ndarray]:
+    first = group[0]
+    plant, obs, ctrl = first["plant"], first["observer"], first["controller"]
+    R, N, n = len(group), first["reference"].t.size, first["vhat0"].size
+
+    def stack(get):
+        return np.ascontiguousarray(np.stack([get(p) for p in group]), dtype=float)
+
+    logs = {"x": np.zeros((R, N, plant.state0.size)), "q_m": np.zeros((R, N, n)),
+            "qdot_hat": np.zeros((R, N, n)), "tau_all": np.zeros((R, N, 2 * n)),
+            "observer_state": np.zeros((R, N, obs.state0.size)),
+            "controller_state": np.zeros((R, N, ctrl.state0.size))}
+    status = np.zeros((R, 3), dtype=np.int64)
+    closed_loop_batch(
+        plant.step, first["sense"], first["check"], stack(lambda p: p["plant"].params),
+        stack(lambda p: p["plant"].state0), obs.step, stack(lambda p: p["observer"].params),
+        stack(lambda p: p["observer"].state0), stack(lambda p: p["vhat0"]),
+        ctrl.step, stack(lambda p: p["controller"].params), stack(lambda p: p["controller"].state0),
+        stack(lambda p: p["reference"].joint_rows()), scenario.simulation.Ts, scenario.plant.substeps,
+        stack(lambda p: p["tau_max"]), scenario.plant.delay_samples, first["delta"],
+        int(scenario.observer.oracle), logs["x"], logs["q_m"], logs["qdot_hat"], logs["tau_all"],
+        logs["observer_state"], logs["controller_state"], status)
+    per_run = [{name: arr[r] for name, arr in logs.items()} for r in range(R)]
+    return per_run, status
 
 
 def simulate(scenario):

@@ -43,14 +43,14 @@ def stop_point_errors(t: np.ndarray, err: np.ndarray, windows: np.ndarray) -> di
     windows : ndarray, shape (2·cycles, 2)
         Stop windows, alternating first and second stop point, s.
     """
-    out = {}
-    for i, ax in enumerate(AXES):
-        per_stop = []
-        for stop in (0, 1):
-            worst = [signed_extreme(err[(t >= a) & (t < b), i]) for a, b in windows[stop::2]
-                     if np.any((t >= a) & (t < b))]
-            per_stop.append(1e3 * signed_extreme(np.array(worst)) if worst else float("nan"))
-        out[ax] = per_stop
+    out = {ax: [float("nan"), float("nan")] for ax in AXES}
+    for stop in (0, 1):
+        inside = np.zeros(t.shape, dtype=bool)
+        for a, b in windows[stop::2]:
+            inside |= (t >= a) & (t < b)
+        if inside.any():
+            for i, ax in enumerate(AXES):
+                out[ax][stop] = 1e3 * signed_extreme(err[inside, i])
     return out
 
 

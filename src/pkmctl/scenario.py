@@ -18,6 +18,7 @@ keys, types, ranges and choices from the dataclass fields and their metadata (``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import types
@@ -257,6 +258,12 @@ def _check_value(name: str, hint, value, meta: dict):
     return value
 
 
+@functools.cache
+def _schema(cls) -> tuple[dict, dict]:
+    """Type hints and fields by scenario key of a section class (computed once per class)."""
+    return typing.get_type_hints(cls), {_key(f): f for f in dataclasses.fields(cls)}
+
+
 def section_from_mapping(cls, mapping: dict, section: str, extra_meta: dict | None = None):
     """Build the frozen section ``cls`` from ``mapping``, validating every key.
 
@@ -278,8 +285,7 @@ def section_from_mapping(cls, mapping: dict, section: str, extra_meta: dict | No
     """
     if not isinstance(mapping, dict):
         raise ScenarioError(f"[{section}] must be a table of keys, got {mapping!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {_key(f): f for f in dataclasses.fields(cls)}
+    hints, fields = _schema(cls)
     kwargs = {}
     for key, value in mapping.items():
         if key not in fields:
@@ -361,6 +367,11 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     ScenarioError
         If the file is missing, is not TOML, or any key is invalid.
     """
+    return scenario_from_dict(load_scenario_data(path, overrides))
+
+
+def load_scenario_data(path: str | Path, overrides: list[str] | None = None) -> dict:
+    """The plain data of a scenario file with overrides applied (validated, returned unbuilt)."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -371,4 +382,6 @@ def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scena
     except (OSError, UnicodeDecodeError) as err:
         raise ScenarioError(f"cannot read scenario file {path}: {err}") from None
     data.setdefault("name", path.stem)
-    return scenario_from_dict(apply_overrides(data, overrides or []))
+    data = apply_overrides(data, overrides or [])
+    scenario_from_dict(data)
+    return data

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pkmctl.control import PD, DualMode
-from pkmctl.control.dual_mode import dual_mode_step, project_and_integrate
+from pkmctl.control.dual_mode import dual_mode_step
 from pkmctl.control.pd import pd_step
 from pkmctl.robots import Par2
 from tests.helpers import ideal_scenario, run_with_nominal
@@ -35,14 +35,18 @@ def test_printed_sign_drives_the_parameters_away():
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4),
-       st.lists(st.floats(-1e4, 1e4), min_size=4, max_size=4),
-       st.floats(0.01, 1.0))
-def test_projection_keeps_theta_in_the_ball(theta, rho, M):
+       st.lists(st.floats(-50, 50), min_size=8, max_size=8),
+       st.floats(0.01, 1.0), st.floats(0.1, 1e3))
+def test_projection_keeps_theta_in_the_ball(theta, signals, M, gamma):
+    ctrl = DualMode(M_theta=M, gamma=gamma).build(ROBOT, 5e-4, 21.0)
     theta = np.array(theta)
     if np.linalg.norm(theta) > M:
         theta *= M / np.linalg.norm(theta)
+    q_m, vhat = np.array([2.3, 0.8]) + 0.01 * np.array(signals[:2]), np.array(signals[2:4])
+    ref = np.array([2.3, 0.8, *signals[4:6], 10 * signals[6], 10 * signals[7]])
+    tau = np.empty(2)
     for _ in range(20):
-        project_and_integrate(theta, np.array(rho), M, 5e-4)
+        dual_mode_step(ctrl.params, theta, q_m, vhat, ref, tau)
         assert np.linalg.norm(theta) <= M * (1 + 1e-12)
 
 

@@ -103,62 +103,70 @@ class DualMode:
 
 
 @njit(cache=True)
-def regressor_row(i, n, qdr, qddr, q, l, out):
-    """Row ``i`` of the regressor (15) into ``out`` (length ``n + 2``)."""
-    for j in range(n + 2):
-        out[j] = 0.0
-    out[i] = qddr
-    out[n] = qdr
-    out[n + 1] = -l * math.cos(q)
+def _errors(cp, q_m, vhat, ref, i, n):
+    """``(s_i, q̇_ri, q̈_ri)`` of joint ``i`` (5)."""
+    lam = cp[C_LAMBDA]
+    e = ref[i] - q_m[i]
+    edot = ref[n + i] - vhat[i]
+    return edot + lam * e, ref[n + i] + lam * e, ref[2 * n + i] + lam * edot
 
 
 @njit(cache=True)
-def project_and_integrate(theta, rho, M_theta, Ts):
-    """Euler step of ``θ̂̇ = −σθ̂ + ρ`` with the projection (10)–(11), then back onto ‖θ̂‖ ≤ M_θ."""
-    m = theta.shape[0]
+def _rho(cp, q_m, vhat, ref, j, n):
+    """Component ``j`` of ``ρ = ±γ Yᵀ s`` with the regressor (15): row i has ``q̈_ri`` in column
+    i, ``q̇_ri`` in column n and ``−l cos q_i`` in column n + 1."""
+    g = cp[C_SIGN] * cp[C_GAMMA]
+    if j < n:
+        s, _, qddr = _errors(cp, q_m, vhat, ref, j, n)
+        return g * qddr * s
+    acc = 0.0
+    for i in range(n):
+        s, qdr, _ = _errors(cp, q_m, vhat, ref, i, n)
+        acc += (qdr if j == n else -cp[C_L] * math.cos(q_m[i])) * s
+    return g * acc
+
+
+@njit(cache=True)
+def integrate_projected(theta, sigma, cp, q_m, vhat, ref, n):
+    """``θ̂ ← θ̂ + T_s(−σθ̂ + ρ)``, then back onto ``‖θ̂‖ ≤ M_θ``."""
+    Ts, M = cp[C_TS], cp[C_MTHETA]
     n2 = 0.0
-    dot = 0.0
-    for j in range(m):
-        n2 += theta[j] * theta[j]
-        dot += theta[j] * rho[j]
-    sigma = 0.0
-    if n2 > 0.0 and math.sqrt(n2) >= M_theta:
-        sigma_eq = dot / n2
-        if sigma_eq >= 0.0:
-            sigma = sigma_eq
-    n2 = 0.0
-    for j in range(m):
-        theta[j] += Ts * (-sigma * theta[j] + rho[j])
+    for j in range(n + 2):
+        theta[j] += Ts * (-sigma * theta[j] + _rho(cp, q_m, vhat, ref, j, n))
         n2 += theta[j] * theta[j]
     norm = math.sqrt(n2)
-    if norm > M_theta:
-        for j in range(m):
-            theta[j] *= M_theta / norm
+    if norm > M:
+        for j in range(n + 2):
+            theta[j] *= M / norm
 
 
 @njit(CONTROLLER_STEP, cache=True)
 def dual_mode_step(cp, theta, q_m, vhat, ref, tau):
-    """One period of (6)–(11) with the stable adaptation sign; updates ``θ̂`` in place."""
+    """One period of (6)–(11) with the stable adaptation sign; updates ``θ̂`` in place.
+
+    Allocation-free: the regressor's sparsity is used directly instead of forming ``Y``.
+    """
     n = q_m.shape[0]
     m = n + 2
-    lam, K, dbar, alpha = cp[C_LAMBDA], cp[C_K], cp[C_DBAR], cp[C_ALPHA]
-    Mth, gamma, Ts, sign, l = cp[C_MTHETA], cp[C_GAMMA], cp[C_TS], cp[C_SIGN], cp[C_L]
-    s = np.empty(n)
+    K, dbar, alpha, l = cp[C_K], cp[C_DBAR], cp[C_ALPHA], cp[C_L]
     snorm2 = 0.0
     for i in range(n):
-        e = ref[i] - q_m[i]
-        s[i] = (ref[n + i] - vhat[i]) + lam * e
-        snorm2 += s[i] * s[i]
+        s = _errors(cp, q_m, vhat, ref, i, n)[0]
+        snorm2 += s * s
     sat = alpha / (alpha * math.sqrt(snorm2) + 1.0)
-    rho = np.zeros(m)
-    row = np.empty(m)
+    a_f, a_g = cp[C_ANOM + n] + theta[n], cp[C_ANOM + n + 1] + theta[n + 1]
     for i in range(n):
-        e = ref[i] - q_m[i]
-        edot = ref[n + i] - vhat[i]
-        regressor_row(i, n, ref[n + i] + lam * e, ref[2 * n + i] + lam * edot, q_m[i], l, row)
-        ya = 0.0
-        for j in range(m):
-            ya += row[j] * (cp[C_ANOM + j] + theta[j])
-            rho[j] += sign * gamma * row[j] * s[i]
-        tau[i] = ya + dbar * sat * s[i] + K * s[i]
-    project_and_integrate(theta, rho, Mth, Ts)
+        s, qdr, qddr = _errors(cp, q_m, vhat, ref, i, n)
+        ya = qddr * (cp[C_ANOM + i] + theta[i]) + qdr * a_f - l * math.cos(q_m[i]) * a_g
+        tau[i] = ya + dbar * sat * s + K * s
+    # projection (10)–(11): σ from ‖θ̂‖ and θ̂ᵀρ, then the Euler step and the ball
+    n2, dot = 0.0, 0.0
+    for j in range(m):
+        n2 += theta[j] * theta[j]
+        dot += theta[j] * _rho(cp, q_m, vhat, ref, j, n)
+    sigma = 0.0
+    if n2 > 0.0 and math.sqrt(n2) >= cp[C_MTHETA]:
+        sigma_eq = dot / n2
+        if sigma_eq >= 0.0:
+            sigma = sigma_eq
+    integrate_projected(theta, sigma, cp, q_m, vhat, ref, n)

@@ -79,41 +79,42 @@ class HighGain:
 
 
 @njit(cache=True)
-def _hgo_rates(op, x, m1, m2, tau):
+def _hgo_rates(op, q1, q2, v1, v2, m1, m2, tau):
+    """``(q̂̇, q̇̂̇)`` of the observer at ``(q̂, q̇̂)`` with measurement ``(m1, m2)``."""
     rp = op[H_ROBOT:]
     l1, l2 = op[H_A1] / op[H_EPS], op[H_A2] / (op[H_EPS] * op[H_EPS])
-    e1, e2 = m1 - x[0], m2 - x[1]
+    e1, e2 = m1 - q1, m2 - q2
     if op[H_FULL] > 0.0:
-        a1, a2, _ = forward_dynamics(rp, x[0], x[1], x[2], x[3], tau[0], tau[1])
+        a1, a2, _ = forward_dynamics(rp, q1, q2, v1, v2, tau[0], tau[1])
     else:
-        a1, a2, _ = simplified_forward_dynamics(rp, x[0], x[1], x[2], x[3], tau[0], tau[1])
-    return x[2] + l1 * e1, x[3] + l1 * e2, l2 * e1 + a1, l2 * e2 + a2
+        a1, a2, _ = simplified_forward_dynamics(rp, q1, q2, v1, v2, tau[0], tau[1])
+    return v1 + l1 * e1, v2 + l1 * e2, l2 * e1 + a1, l2 * e2 + a2
 
 
 @njit(OBSERVER_STEP, cache=True)
 def high_gain_step(op, state, q_m, tau_prev, ref, vhat):
-    """RK4 integration of the observer over one period, then the velocity output."""
+    """RK4 integration of the observer over one period, then the velocity output (no allocation)."""
     sub = int(op[H_SUB])
     h = op[H_TS] / sub
-    x = state
-    k = np.empty((4, 4))
-    tmp = np.empty(4)
-    p1, p2 = x[4], x[5]
+    x0, x1, x2, x3 = state[0], state[1], state[2], state[3]
+    p1, p2 = state[4], state[5]
     d1, d2 = q_m[0] - p1, q_m[1] - p2
     for i in range(sub):
-        for stage in range(4):
-            c = 0.0 if stage == 0 else (0.5 * h if stage < 3 else h)
-            for j in range(4):
-                tmp[j] = x[j] + (c * k[stage - 1, j] if stage > 0 else 0.0)
-            frac = (i * h + c) / op[H_TS]  # linear interpolation of the measurement
-            k[stage, 0], k[stage, 1], k[stage, 2], k[stage, 3] = _hgo_rates(
-                op, tmp, p1 + frac * d1, p2 + frac * d2, tau_prev)
-        for j in range(4):
-            x[j] += h / 6.0 * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
-    x[4], x[5] = q_m[0], q_m[1]
+        f0 = i * h / op[H_TS]
+        fm = (i * h + 0.5 * h) / op[H_TS]
+        f1 = (i * h + h) / op[H_TS]
+        a0, a1, a2, a3 = _hgo_rates(op, x0, x1, x2, x3, p1 + f0 * d1, p2 + f0 * d2, tau_prev)
+        b0, b1, b2, b3 = _hgo_rates(op, x0 + 0.5 * h * a0, x1 + 0.5 * h * a1, x2 + 0.5 * h * a2,
+                                    x3 + 0.5 * h * a3, p1 + fm * d1, p2 + fm * d2, tau_prev)
+        c0, c1, c2, c3 = _hgo_rates(op, x0 + 0.5 * h * b0, x1 + 0.5 * h * b1, x2 + 0.5 * h * b2,
+                                    x3 + 0.5 * h * b3, p1 + fm * d1, p2 + fm * d2, tau_prev)
+        e0, e1, e2, e3 = _hgo_rates(op, x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3,
+                                    p1 + f1 * d1, p2 + f1 * d2, tau_prev)
+        x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
+        x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+        x2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+        x3 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + e3)
+    state[0], state[1], state[2], state[3], state[4], state[5] = x0, x1, x2, x3, q_m[0], q_m[1]
     vmax = op[H_VMAX]
-    for i in range(2):
-        v = x[2 + i]
-        if vmax > 0.0:
-            v = min(max(v, -vmax), vmax)
-        vhat[i] = v
+    for i, v in enumerate((x2, x3)):
+        vhat[i] = min(max(v, -vmax), vmax) if vmax > 0.0 else v
