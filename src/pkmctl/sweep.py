@@ -214,9 +214,19 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
     results.update(zip(scenarios, run_batch(list(scenarios.values())), strict=True))
     rows = [_row(run_id, point, results[run_id], signals_dir) for run_id, point in items]
     if log_dir:
-        with open(Path(log_dir) / f"rows-{os.getpid()}.jsonl", "a", encoding="utf-8") as log:
-            log.write("".join(json.dumps(row) + "\n" for row in rows))
+        append_rows(Path(log_dir) / f"rows-{os.getpid()}.jsonl", rows)
     return rows
+
+
+def append_rows(path: Path, rows: list[dict]) -> None:
+    """Append rows as JSON lines, first ending a line torn by an earlier kill."""
+    with open(path, "ab+") as log:
+        if log.tell() > 0:
+            log.seek(-1, os.SEEK_END)
+            if log.read(1) != b"\n":
+                log.write(b"\n")
+        log.write("".join(json.dumps(row) + "\n" for row in rows).encode("utf-8"))
+        log.flush()
 
 
 # -- executors ----------------------------------------------------------------------------------------
@@ -383,20 +393,15 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
     finished = len(done)
     if progress:
         progress(finished, len(points))
-    client_log = None if ex.writes_logs else open(logs / "rows-client.jsonl", "a", encoding="utf-8")
     try:
         for rows in ex.map_chunks(base, _chunks(todo, size), str(logs) if ex.writes_logs else None,
                                   str(signals) if signals and ex.writes_logs else None):
-            if client_log:
-                for row in rows:
-                    client_log.write(json.dumps(row) + "\n")
-                client_log.flush()
+            if not ex.writes_logs:
+                append_rows(logs / "rows-client.jsonl", rows)
             finished += len(rows)
             if progress:
                 progress(finished, len(points))
     finally:
-        if client_log:
-            client_log.close()
         ex.close()
     rows = read_rows(logs)
     files = consolidate(rows, spec, out)

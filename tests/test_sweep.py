@@ -1,0 +1,205 @@
+"""Sweeps: points, failure rows, resume after a kill, Ctrl-C, a killed worker, a Dask cluster."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pkmctl import sweep
+from pkmctl.errors import PkmctlError, ScenarioError
+from pkmctl.experiments import paper_scenario
+
+CLI = [sys.executable, "-m", "pkmctl.cli"]
+SHORT = ["trajectory.cycles=1"]
+
+
+@pytest.fixture()
+def scenario_file(tmp_path):
+    path = tmp_path / "base.toml"
+    path.write_text(paper_scenario("table4_dm", SHORT).to_toml())
+    return path
+
+
+def base_data():
+    return paper_scenario("table4_dm", SHORT).to_dict()
+
+
+def test_grids_and_samples_make_reproducible_points():
+    assert sweep.parse_grid("plant.payload=0:1:3") == ("plant.payload", [0.0, 0.5, 1.0])
+    assert sweep.parse_grid("observer.kind=high_gain,lead_lag")[1] == ["high_gain", "lead_lag"]
+    assert sweep.parse_sample("plant.payload=uniform(0, 2)") == ("plant.payload", "uniform", 0.0, 2.0)
+    spec = sweep.SweepSpec([("trajectory.peak_g", [10.0, 20.0])],
+                           [("plant.payload", "uniform", 0.0, 1.0)], n=4, seed=7)
+    points = spec.points()
+    assert len(points) == 8 and points == spec.points()
+    assert points[0]["plant.payload"] == points[4]["plant.payload"]  # same draws at every grid point
+    assert sweep.SweepSpec(samples=spec.samples, n=4, seed=8).points() != spec.points()[:4]
+    for bad in ("payload=1,2", "plant.payload="):
+        with pytest.raises(ScenarioError):
+            sweep.parse_grid(bad)
+    with pytest.raises(ScenarioError, match="a < b"):
+        sweep.parse_sample("plant.payload=uniform(2,1)")
+
+
+def test_failed_runs_are_rows_and_never_stop_the_sweep(tmp_path):
+    spec = sweep.SweepSpec([("trajectory.peak_g", [10.0, 80.0]), ("controller.K", [2.0, -1.0])])
+    result = sweep.run_sweep(base_data(), spec, tmp_path / "s")
+    frame = pd.read_parquet(tmp_path / "s" / "sweep.parquet")
+    assert len(frame) == 4 and frame.run_id.is_unique
+    assert dict(frame.status.value_counts()) == {"ok": 1, "invalid": 3}
+    assert frame[frame.status == "invalid"].error.str.contains("controller.K|reachable").all()
+    assert result.failed == 3
+    ok = frame[frame.status == "ok"].iloc[0]
+    single = paper_scenario("table4_dm", [*SHORT, "trajectory.peak_g=10"])
+    from pkmctl.loop import simulate
+
+    assert ok["measured.rms_mm.x"] == pytest.approx(simulate(single).metrics()["measured"]["rms_mm"]["x"])
+
+
+def test_diverging_run_is_recorded_with_its_error(tmp_path):
+    data = paper_scenario("table4_pd").to_dict()  # 1.2 s: long enough to fall out of the mode
+    spec = sweep.SweepSpec([("controller.K_p", [94.5, 0.0]), ("controller.K_d", [0.0])])
+    sweep.run_sweep(data, spec, tmp_path / "s")
+    frame = pd.read_parquet(tmp_path / "s" / "sweep.parquet").set_index("run_id")
+    assert frame.loc[0, "status"] == "ok" and frame.loc[1, "status"] == "diverged"
+    assert "diverged at t =" in frame.loc[1, "error"]
+
+
+def test_resume_skips_what_is_done_and_ends_with_one_row_per_point(tmp_path):
+    spec = sweep.SweepSpec(samples=[("plant.payload", "uniform", 0.0, 1.0)], n=12, seed=3)
+    out = tmp_path / "s"
+    sweep.run_sweep(base_data(), spec, out, chunk_size=4)
+    logs = sorted((out / "rows").glob("rows-*.jsonl"))
+    lines = logs[0].read_text().splitlines()
+    logs[0].write_text("\n".join(lines[:5]) + "\n" + lines[5][:20])  # lose 7 rows, tear one line
+    result = sweep.run_sweep(base_data(), spec, out, chunk_size=4)
+    assert (result.skipped, result.ran) == (5, 7)
+    frame = pd.read_parquet(out / "sweep.parquet")
+    assert sorted(frame.run_id) == list(range(12))
+    with pytest.raises(PkmctlError, match="different sweep"):
+        sweep.run_sweep(base_data(), sweep.SweepSpec(samples=spec.samples, n=12, seed=4), out)
+
+
+def _start_sweep(scenario_file, out, n, workers=2):
+    return subprocess.Popen([*CLI, "sweep", str(scenario_file), "--out", str(out), "--sample",
+                             "plant.payload=uniform(0,1.5)", "--n", str(n), "--workers", str(workers)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_rows(out, minimum=1, timeout=120):
+    end = time.time() + timeout
+    while time.time() < end:
+        if (out / "rows").exists() and len(sweep.read_rows(out / "rows")) >= minimum:
+            return
+        time.sleep(0.05)
+    raise AssertionError("no rows appeared")
+
+
+def _children(pid):
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _finish_and_check(scenario_file, out, n):
+    proc = _start_sweep(scenario_file, out, n)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    frame = pd.read_parquet(out / "sweep.parquet")
+    assert len(frame) == n and sorted(frame.run_id) == list(range(n))
+    assert (frame.status == "ok").all()
+    return frame
+
+
+@pytest.mark.parametrize("how", ["kill the process", "ctrl-c", "kill a worker"])
+def test_interrupted_sweep_resumes_without_duplicates(scenario_file, tmp_path, how):
+    out, n = tmp_path / "s", 600
+    proc = _start_sweep(scenario_file, out, n)
+    _wait_for_rows(out, 20)
+    if how == "kill the process":
+        proc.kill()
+        for kid in _children(proc.pid):
+            os.kill(kid, signal.SIGKILL)
+    elif how == "ctrl-c":
+        proc.send_signal(signal.SIGINT)
+    else:
+        workers = [k for k in _children(proc.pid)
+                   if b"LokyProcess" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        assert workers, "no worker process found"
+        os.kill(workers[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
+    done = len(sweep.read_rows(out / "rows"))
+    assert 0 < done < n
+    if how == "ctrl-c":
+        assert proc.returncode == 130 and "run the same command again to resume" in err
+    if how == "kill a worker":
+        assert proc.returncode == 1 and "run the same command again to resume" in err
+    frame = _finish_and_check(scenario_file, out, n)
+    assert frame.run_id.is_unique
+
+
+def test_dask_cluster_on_loopback_gives_the_local_results(scenario_file, tmp_path):
+    pytest.importorskip("distributed")
+    sched_file = tmp_path / "scheduler.json"
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    scheduler = subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                  "--no-dashboard", "--scheduler-file", str(sched_file)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    worker = None
+    try:
+        end = time.time() + 60
+        while not sched_file.exists() and time.time() < end:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        worker = subprocess.Popen(["dask", "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                   "--no-dashboard"], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL, env=env)
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(1, timeout=60)
+        args = [str(scenario_file), "--sample", "plant.payload=uniform(0,1.5)", "--n", "40",
+                "--seed", "5"]
+        remote = subprocess.run([*CLI, "sweep", *args, "--out", str(tmp_path / "d"), "--scheduler",
+                                 address], capture_output=True, text=True, timeout=300)
+        assert remote.returncode == 0, remote.stderr
+        local = subprocess.run([*CLI, "sweep", *args, "--out", str(tmp_path / "l"), "--workers", "1"],
+                               capture_output=True, text=True, timeout=300)
+        assert local.returncode == 0, local.stderr
+        d = pd.read_parquet(tmp_path / "d" / "sweep.parquet").sort_values("run_id").reset_index(drop=True)
+        lo = pd.read_parquet(tmp_path / "l" / "sweep.parquet").sort_values("run_id").reset_index(drop=True)
+        pd.testing.assert_frame_equal(d, lo)
+    finally:
+        for p in (worker, scheduler):
+            if p:
+                p.terminate()
+                p.wait(timeout=30)
+
+
+def test_sweep_cli_writes_parquet_summary_and_plots(scenario_file, tmp_path):
+    out = tmp_path / "g"
+    res = subprocess.run([*CLI, "sweep", str(scenario_file), "--out", str(out), "--grid",
+                          "plant.payload=0:1:3", "--grid", "trajectory.peak_g=10,15", "--workers", "1"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    frame = pd.read_parquet(out / "sweep.parquet")
+    assert len(frame) == 6 and {"plant.payload", "trajectory.peak_g", "status"} <= set(frame.columns)
+    assert np.all(frame["peak_g_requested"] == frame["trajectory.peak_g"])
+    assert "6 runs: 6 ok" in (out / "summary.md").read_text()
+    assert (out / "metrics_vs_plant_payload.png").exists()
+    res = subprocess.run([*CLI, "sweep", str(scenario_file), "--out", str(tmp_path / "x"), "--grid",
+                          "plant.payload"], capture_output=True, text=True)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
