@@ -157,6 +157,42 @@ def sweep(
                   f"{elapsed:.1f} s, {result.failed} failed); results in {out}/sweep.parquet")
 
 
+@app.command()
+def tune(
+    scenario: Annotated[Path, typer.Argument(help="Base scenario (TOML).")],
+    param: Annotated[list[str], typer.Option(help="section.key=low:high (repeatable).")],
+    objective: Annotated[str, typer.Option(help="Metric to minimise, e.g. measured.rms_mm.x.")] = (
+        "measured.rms_mm.x"),
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("tuned"),
+    maxiter: Annotated[int, typer.Option(min=1, help="Generations.")] = 20,
+    popsize: Annotated[int, typer.Option(min=2, help="Population per parameter.")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed of the optimiser.")] = 0,
+    workers: Annotated[int, typer.Option(min=1, help="Local worker processes.")] = os.cpu_count() or 1,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address instead.")] = None,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="Override a key of the base scenario: section.key=value (repeatable).")] = None,
+) -> None:
+    """Search gains with differential evolution; writes tuned.toml, tune.json, convergence.png."""
+    from pkmctl import tune as tuning
+    from pkmctl.experiments.output import staged_output
+    from pkmctl.scenario import load_scenario_data
+
+    base = load_scenario_data(scenario, set_ or [])
+    params = [tuning.parse_param(p) for p in param]
+    with _progress() as bar:
+        task = bar.add_task("tuning", total=maxiter)
+        result = tuning.tune(base, params, objective, maxiter=maxiter, popsize=popsize, seed=seed,
+                             workers=workers, scheduler=scheduler,
+                             progress=lambda g, v: bar.update(task, completed=g,
+                                                              description=f"best {v:.4g}"))
+    with staged_output(out) as stage:
+        tuning.write_outputs(result, base, stage)
+    console.print(f"{objective}: {result.baseline_value:.4g} with the scenario's values, "
+                  f"{result.best_value:.4g} tuned ({100 * result.improvement:.1f} % better, "
+                  f"{result.evaluations} runs); best "
+                  + ", ".join(f"{k} = {v:.4g}" for k, v in result.best.items()) + f"; see {out}/tuned.toml")
+
+
 def _parse_box(text: str) -> tuple[float, float, float, float]:
     try:
         values = tuple(float(v) for v in text.split(","))
