@@ -7,7 +7,12 @@ For the Table 4 DM + HGO closed loop at the default substeps it measures:
 * the time of a whole :func:`~pkmctl.loop.simulate` call (reference, loop, DGM, Run);
 * the integration error of the default substeps against a 256-substep replay of the same torques;
 * the compile time: a fresh process with an empty Numba cache (cold), and a fresh process with the
-  cache filled (warm), each importing pkmctl and running one simulation.
+  cache filled (warm), each importing pkmctl and running one simulation;
+* batch throughput: a Monte Carlo sweep of Table 4 DM runs (plate payload uniform in [0, 1.5] kg),
+  each run counting everything it needs (scenario, reference trajectory, closed loop, metrics, row
+  log, Parquet), in sampling periods per second — one process with one thread ("serial"), one
+  process with Numba's threads ("prange"), all cores as processes ("processes"), and a Dask cluster
+  of local worker processes ("dask") — with the peak resident memory of the whole process tree.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -52,6 +58,80 @@ def integration_error(scenario, parts: dict, logs: dict, fine_substeps: int = 25
     coarse = integrate_held(plant.step, plant.params, plant.state0, tau, Ts, scenario.plant.substeps)
     fine = integrate_held(plant.step, plant.params, plant.state0, tau, Ts, fine_substeps)
     return float(np.max(np.abs(coarse[:, :n] - fine[:, :n])))
+
+
+class PeakMemory:
+    """Peak resident memory of this process and its children, sampled every 50 ms (MiB)."""
+
+    def __init__(self):
+        import threading
+
+        self.peak = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+
+    @staticmethod
+    def _tree_rss(pid: int) -> float:
+        total = 0.0
+        pids = [pid]
+        while pids:
+            p = pids.pop()
+            try:
+                with open(f"/proc/{p}/status") as fh:
+                    total += next(int(line.split()[1]) for line in fh if line.startswith("VmRSS"))
+                with open(f"/proc/{p}/task/{p}/children") as fh:
+                    pids += [int(c) for c in fh.read().split()]
+            except (OSError, StopIteration, ValueError):
+                continue
+        return total / 1024
+
+    def _sample(self):
+        while not self._stop.wait(0.05):
+            self.peak = max(self.peak, self._tree_rss(os.getpid()))
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+
+def batch_throughput(runs: int, mode: str) -> dict:
+    """Run a Monte Carlo sweep of ``runs`` Table 4 DM runs in ``mode``; periods per second."""
+    import numba
+
+    from pkmctl.sweep import SweepSpec, run_sweep
+
+    base = paper_scenario("table4_dm").to_dict()
+    spec = SweepSpec(samples=[("plant.payload", "uniform", 0.0, 1.5)], n=runs, seed=0)
+    cores = os.cpu_count() or 1
+    threads = numba.get_num_threads()
+    cluster = None
+    try:
+        kwargs = {"workers": 1}
+        if mode == "serial":
+            numba.set_num_threads(1)
+        elif mode == "processes":
+            kwargs = {"workers": cores}
+        elif mode == "dask":
+            from distributed import LocalCluster
+
+            cluster = LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            kwargs = {"scheduler": cluster.scheduler_address}
+        with tempfile.TemporaryDirectory() as out, PeakMemory() as mem:
+            t0 = time.perf_counter()
+            result = run_sweep(base, spec, Path(out), **kwargs)
+            elapsed = time.perf_counter() - t0
+    finally:
+        numba.set_num_threads(threads)
+        if cluster is not None:
+            cluster.close()
+    periods = runs * 2400
+    return {"mode": mode, "runs": runs, "failed": result.failed, "seconds": elapsed,
+            "periods_per_s": periods / elapsed, "peak_rss_MiB": mem.peak}
 
 
 def run(repeats: int = 15, compile_check: bool = True) -> dict:

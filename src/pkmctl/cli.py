@@ -234,12 +234,29 @@ def bench(
     repeats: Annotated[int, typer.Option(min=3, help="Timed runs (the median is reported).")] = 15,
     no_compile: Annotated[bool, typer.Option(
         "--no-compile", help="Skip the cold/warm compile-time measurement.")] = False,
+    batch_runs: Annotated[int, typer.Option(
+        min=0, help="Runs of the batch-throughput Monte Carlo (0 skips it; the target: 10000).")] = 2000,
+    modes: Annotated[str, typer.Option(
+        help="Batch modes, comma-separated: serial, prange, processes, dask.")] = (
+        "serial,prange,processes,dask"),
 ) -> None:
-    """Measure the compiled closed loop (µs per period, integration error, compile time)."""
+    """Measure the compiled closed loop (µs per period, integration error, compile time) and batches."""
     from pkmctl import bench as benchmarks
 
     with console.status("benchmarking the Table 4 DM + HGO closed loop"):
         res = benchmarks.run(repeats=repeats, compile_check=not no_compile)
+    res["batch"] = []
+    for mode in [m.strip() for m in modes.split(",") if m.strip()] if batch_runs else []:
+        if mode not in ("serial", "prange", "processes", "dask"):
+            raise PkmctlError(f"unknown batch mode {mode!r} (serial, prange, processes, dask)")
+        if mode == "dask":
+            try:
+                import distributed  # noqa: F401
+            except ImportError:
+                res["batch"].append({"mode": "dask", "skipped": "pip install 'pkmctl[distributed]'"})
+                continue
+        with console.status(f"batch throughput: {batch_runs} Table 4 runs, {mode}"):
+            res["batch"].append(benchmarks.batch_throughput(batch_runs, mode))
     if json_:
         print(json.dumps(res, indent=2))
         return
@@ -252,6 +269,13 @@ def bench(
     if "cold_cache_s" in res:
         console.print(f"compile: {res['cold_cache_s']:.1f} s cold cache, {res['warm_cache_s']:.2f} s "
                       "warm cache (fresh process, import + one simulation)")
+    for b in res["batch"]:
+        if "skipped" in b:
+            console.print(f"batch {b['mode']}: skipped ({b['skipped']})")
+            continue
+        console.print(f"batch {b['mode']}: {b['runs']} Table 4 runs in {b['seconds']:.1f} s = "
+                      f"{b['periods_per_s'] / 1e3:.0f} k periods/s (target ≥ 800 k), peak RSS "
+                      f"{b['peak_rss_MiB']:.0f} MiB")
 
 
 def main() -> None:
