@@ -238,6 +238,7 @@ class LocalExecutor:
     def __init__(self, workers: int = 1):
         self.workers = max(1, int(workers))
         self.writes_logs = True
+        self.max_chunk = 16
 
     def map_chunks(self, base: dict, chunks: list, log_dir: str | None,
                    signals_dir: str | None) -> Iterator[list[dict]]:
@@ -277,6 +278,8 @@ class DaskExecutor:
         except (OSError, TimeoutError) as err:
             raise PkmctlError(f"cannot reach the Dask scheduler at {address}: {err}") from None
         self.writes_logs = False
+        self.workers = max(1, sum(self.client.nthreads().values()))
+        self.max_chunk = 64  # larger tasks: the scheduler's per-task cost is a few milliseconds
 
     def map_chunks(self, base, chunks, log_dir, signals_dir) -> Iterator[list[dict]]:
         """Submit every chunk; yield each one's rows as it completes (the client logs them)."""
@@ -354,7 +357,7 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
         Also save every run's signals (``signals/run-NNNNNN.npz``).
     chunk_size : int, optional
         Points per task, run as one compiled batch and logged when it finishes (default: at most
-        16, and at least 4 tasks per worker).
+        16 locally, 64 on a Dask cluster, and at least 4 tasks per worker).
     progress : callable, optional
         ``progress(done, total)`` after each chunk.
 
@@ -388,8 +391,8 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
     done = read_rows(logs)
     todo = [(i, p) for i, p in enumerate(points) if i not in done]
     ex = executor(workers, scheduler)
-    n_workers = getattr(ex, "workers", 4)
-    size = chunk_size or max(1, min(16, math.ceil(len(todo) / (4 * n_workers)) if todo else 1))
+    size = chunk_size or max(1, min(getattr(ex, "max_chunk", 16),
+                                    math.ceil(len(todo) / (4 * ex.workers)) if todo else 1))
     finished = len(done)
     if progress:
         progress(finished, len(points))
