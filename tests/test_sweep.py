@@ -151,7 +151,7 @@ def test_interrupted_sweep_resumes_without_duplicates(scenario_file, tmp_path, h
     assert frame.run_id.is_unique
 
 
-def test_dask_cluster_on_loopback_gives_the_local_results(scenario_file, tmp_path):
+def test_dask_cluster_on_loopback_gives_the_local_results_and_tunes(scenario_file, tmp_path):
     pytest.importorskip("distributed")
     sched_file = tmp_path / "scheduler.json"
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
@@ -182,6 +182,12 @@ def test_dask_cluster_on_loopback_gives_the_local_results(scenario_file, tmp_pat
         d = pd.read_parquet(tmp_path / "d" / "sweep.parquet").sort_values("run_id").reset_index(drop=True)
         lo = pd.read_parquet(tmp_path / "l" / "sweep.parquet").sort_values("run_id").reset_index(drop=True)
         pd.testing.assert_frame_equal(d, lo)
+        tuned = subprocess.run([*CLI, "tune", str(scenario_file), "--param", "controller.K=1:10",
+                                "--maxiter", "2", "--popsize", "3", "--out", str(tmp_path / "t"),
+                                "--scheduler", address], capture_output=True, text=True, timeout=300)
+        assert tuned.returncode == 0, tuned.stderr
+        result = json.loads((tmp_path / "t" / "tune.json").read_text())
+        assert result["best_value"] <= result["baseline_value"]
     finally:
         for p in (worker, scheduler):
             if p:
