@@ -9,7 +9,9 @@ instead would specialise the loop per combination and defeat the on-disk cache: 
 new process recompiled it.)
 
 ``PLANT_DERIV(pp, x, tau, dx)``
-    writes ``ẋ`` of the plant state ``x`` under the applied joint torque ``tau`` into ``dx``.
+    writes ``ẋ`` of the plant state ``x`` under the applied joint torque ``tau`` into ``dx``. Every
+    plant's state starts with the arm-side joints ``[q, q̇]`` (2n entries); a plant may add more
+    after them (the flexible plant: the motor side ``[θ_m, θ̇_m]``).
 ``PLANT_SENSE(pp, x, y)``
     writes the encoder-side joint positions (``y[:n]``) and their true rates (``y[n:]``, read only
     by the oracle velocity source) into ``y``.

@@ -187,12 +187,18 @@ def prepare(scenario):
         ``vhat0``, ``controller``, ``delta`` (encoder resolution, rad), ``tau_max``.
     """
     from pkmctl.plant import Encoder, rigid_plant
+    from pkmctl.plant.flexible import KERNELS, Transmission, flexible_plant
     from pkmctl.trajectory import sample_reference
 
     Ts = scenario.simulation.Ts
     robot = scenario.robot.robot()
     reference = sample_reference(scenario.trajectory, robot, Ts)
-    plant, (sense, check) = rigid_plant(robot.with_payload(scenario.plant.payload), reference.q[0])
+    truth = robot.with_payload(scenario.plant.payload)
+    if scenario.plant.model == "flexible":
+        transmission = Transmission(scenario.plant.f_n, scenario.plant.zeta)
+        plant, (sense, check) = flexible_plant(truth, reference.q[0], transmission), KERNELS
+    else:
+        plant, (sense, check) = rigid_plant(truth, reference.q[0])
     gear = scenario.robot.gear_ratio
     encoder = Encoder(scenario.sensor.counts_per_rev, gear, scenario.sensor.quantize)
     observer, vhat0 = scenario.observer.build(robot, Ts, reference.q[0], encoder.resolution)
@@ -356,6 +362,8 @@ def assemble_run(scenario, parts: dict, logs: dict[str, np.ndarray]):
         "X_measured": X_measured, "X_true": X_true,
         "e_X_measured": ref.X - X_measured, "e_X_true": ref.X - X_true,
     }
+    if x.shape[1] >= 4 * n:  # a flexible plant: the motor side after the arm side
+        signals["theta_m"], signals["theta_m_dot"] = x[:, 2 * n:3 * n].copy(), x[:, 3 * n:4 * n].copy()
     ctrl, obs = scenario.controller, scenario.observer
     meta = {
         "scenario": scenario.to_dict(), "name": scenario.name,
@@ -365,6 +373,9 @@ def assemble_run(scenario, parts: dict, logs: dict[str, np.ndarray]):
         "peak_g_requested": ref.peak_g_requested, "peak_g_sampled": ref.peak_g_sampled,
         "peak_g_analytic": ref.peak_g_analytic, "max_condition": ref.max_condition,
         "stop_windows": ref.stop_windows.tolist(), "encoder_resolution_rad": parts["delta"],
+        "dwell_windows": np.column_stack([ref.stop_windows[:, 0],
+                                          ref.stop_windows[:, 0] + scenario.trajectory.dwell_time]).tolist(),
+        "plant": parts["plant"].name,
         "Ts": scenario.simulation.Ts, "substeps": scenario.plant.substeps,
         "cycle_time": scenario.trajectory.cycle_time,
     }

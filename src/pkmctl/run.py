@@ -47,7 +47,8 @@ class Run:
 
     def metrics(self) -> dict:
         """The paper's metrics of this run (:func:`pkmctl.metrics.run_metrics`), plus run facts."""
-        m = run_metrics(self.signals, self.stop_windows)
+        dwells = self.meta.get("dwell_windows")
+        m = run_metrics(self.signals, self.stop_windows, None if dwells is None else np.asarray(dwells))
         m["peak_g_requested"] = self.meta["peak_g_requested"]
         m["peak_g_reference"] = self.meta["peak_g_sampled"]
         m["gains_at"] = self.meta.get("gains_at")

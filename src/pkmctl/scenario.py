@@ -89,7 +89,11 @@ class PlantConfig:
     Parameters
     ----------
     model : str
-        ``"rigid"``.
+        ``"rigid"`` or ``"flexible"`` (compliant motor–arm transmissions, encoders on the motors).
+    f_n : float
+        Flexible plant: first elastic natural frequency at the workspace centre, Hz.
+    zeta : float
+        Flexible plant: damping ratio of that mode.
     substeps : int
         RK4 steps per sampling period. The default 1 is chosen by measurement: over the Table 4
         run it is within 4e-11 rad of a 256-substep integration (``pkmctl bench`` reports it).
@@ -101,7 +105,9 @@ class PlantConfig:
         Mass added to the plate in the plant only (the controller keeps the nominal model), kg.
     """
 
-    model: str = field(default="rigid", metadata={"choices": ("rigid",)})
+    model: str = field(default="rigid", metadata={"choices": ("rigid", "flexible")})
+    f_n: float = field(default=30.0, metadata={"gt": 0.0, "max": 1000.0})
+    zeta: float = field(default=0.03, metadata={"min": 0.0, "max": 1.0})
     substeps: int = field(default=1, metadata={"min": 1, "max": 10_000})
     tau_max: float = field(default=500.0, metadata={"gt": 0.0})
     delay_samples: int = field(default=0, metadata={"min": 0, "max": 10_000})
