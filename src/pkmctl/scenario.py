@@ -148,6 +148,8 @@ _TRAJECTORY_LIMITS = {
     "dwell_time": {"min": 0.0}, "stop_window": {"min": 0.0}, "cycles": {"min": 1, "max": 10_000},
     "max_condition": {"gt": 1.0}, "profile": {"choices": ("quintic", "septic", "cycloidal")},
     "mode": {"choices": ("fixed_time", "fixed_stroke")},
+    "shaper": {"choices": ("none", "zv", "zvd", "ei")}, "shaper_hz": {"gt": 0.0},
+    "shaper_zeta": {"min": 0.0, "max": 0.9},
 }
 
 

@@ -41,7 +41,7 @@ class Experiment:
 
 
 def _experiments() -> dict[str, Experiment]:
-    from pkmctl.experiments import observer_analysis, stability, studies, table4, table6
+    from pkmctl.experiments import observer_analysis, stability, studies, table4, table6, vibrations
 
     return {
         "table4": Experiment(table4.reproduce, 2, "Table 4 and Figures 9, 11–13: PD vs DM at 20 G"),
@@ -51,6 +51,8 @@ def _experiments() -> dict[str, Experiment]:
         "stability": Experiment(stability.reproduce, 1, "Section 5: Figure 8 and the bound (57)"),
         "loads": Experiment(studies.reproduce_loads, 1, "Payload study, M_tp 0.5–2.0 kg"),
         "accelerations": Experiment(studies.reproduce_accelerations, 1, "Acceleration study, 5–40 G"),
+        "vibrations": Experiment(vibrations.reproduce, vibrations.STEPS,
+                                 "Section 7: vibrations on the flexible robot and the remedies"),
     }
 
 

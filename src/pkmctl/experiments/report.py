@@ -15,7 +15,7 @@ import re
 from importlib import resources
 from pathlib import Path
 
-ORDER = ("table4", "table6", "observers", "stability", "loads", "accelerations")
+ORDER = ("table4", "table6", "observers", "stability", "vibrations", "loads", "accelerations")
 
 
 def deviations() -> str:

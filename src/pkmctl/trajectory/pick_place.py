@@ -24,6 +24,7 @@ import numpy as np
 from pkmctl.errors import KinematicsError, ScenarioError
 from pkmctl.robots.par2 import G_EARTH, joint_reference_batch, status_text
 from pkmctl.trajectory.profiles import Profile
+from pkmctl.trajectory.shaping import SHAPERS, impulses
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,14 @@ class PickAndPlace:
         Direction of the segment from the first to the second stop point, degrees from +x.
     max_condition : float
         Largest cond(J_m) allowed anywhere on the path.
+    shaper : str
+        Input shaper of each motion: ``"none"``, ``"zv"``, ``"zvd"`` or ``"ei"``
+        (:mod:`pkmctl.trajectory.shaping`); the stroke and the motion time stay those of the
+        unshaped motion, so the shaped motion is more aggressive, not longer.
+    shaper_hz : float
+        Design frequency of the shaper, Hz.
+    shaper_zeta : float
+        Design damping ratio of the shaper.
     """
 
     peak_g: float = 20.0
@@ -67,11 +76,20 @@ class PickAndPlace:
     centre: tuple[float, float] = (0.0, 0.9)
     direction_deg: float = 0.0
     max_condition: float = 3.0
+    shaper: str = "none"
+    shaper_hz: float = 25.0
+    shaper_zeta: float = 0.03
 
     def __post_init__(self) -> None:
         Profile(self.profile)
         if self.mode not in ("fixed_time", "fixed_stroke"):
             raise ScenarioError(f"trajectory.mode must be 'fixed_time' or 'fixed_stroke', got {self.mode!r}")
+        if self.shaper not in SHAPERS:
+            raise ScenarioError(f"trajectory.shaper must be one of {', '.join(SHAPERS)}, got {self.shaper!r}")
+        if self.shaper != "none" and impulses(self.shaper, self.shaper_hz, self.shaper_zeta)[1][-1] >= \
+                0.8 * self.duration:
+            raise ScenarioError(f"trajectory.shaper {self.shaper} at {self.shaper_hz:g} Hz lasts longer than "
+                                f"80 % of the motion time {self.duration:g} s")
         if self.stop_window > self.dwell_time:
             raise ScenarioError(
                 f"trajectory.stop_window ({self.stop_window} s) exceeds trajectory.dwell_time "
@@ -131,7 +149,12 @@ class PickAndPlace:
         phase = np.mod(t, self.cycle_time)
         going = phase < T + dw
         local = np.where(going, phase, phase - (T + dw))
-        s, ds, dds = Profile(self.profile).evaluate(local / T)
+        A, ti = impulses(self.shaper, self.shaper_hz, self.shaper_zeta)
+        Tb = T - ti[-1]  # the base motion, so that the shaped one ends at T
+        s = ds = dds = 0.0
+        for a, t0 in zip(A, ti, strict=True):
+            si, dsi, ddsi = Profile(self.profile).evaluate((local - t0) / Tb)
+            s, ds, dds = s + a * si, ds + a * dsi / Tb * T, dds + a * ddsi / Tb**2 * T**2
         sign = np.where(going, 1.0, -1.0)
         frac = np.where(going, s, 1.0 - s)
         delta = Xf - Xi
@@ -220,8 +243,11 @@ def sample_reference(traj: PickAndPlace, robot, Ts: float) -> Reference:
         raise KinematicsError(
             f"trajectory at t = {t[worst]:.4f} s: point X = ({X[worst, 0]:.4g}, {X[worst, 1]:.4g}) m has "
             f"cond(J_m) = {cond[worst]:.3g} above trajectory.max_condition = {traj.max_condition:g}")
-    c = Profile(traj.profile).peak_acceleration
-    analytic = traj.length * c / traj.duration**2 / G_EARTH
+    if traj.shaper == "none":
+        analytic = traj.length * Profile(traj.profile).peak_acceleration / traj.duration**2 / G_EARTH
+    else:  # the shaped profile's peak, on a fine grid of one motion
+        fine = traj.cartesian(np.linspace(0.0, traj.duration, 20001))[2]
+        analytic = float(np.max(np.linalg.norm(fine, axis=1)) / G_EARTH)
     return Reference(
         t=t, X=X, Xd=Xd, Xdd=Xdd, q=q, qd=qd, qdd=qdd, stop_windows=traj.stop_windows(),
         peak_g_requested=traj.peak_g,
