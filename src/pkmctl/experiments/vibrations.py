@@ -22,7 +22,7 @@ from pkmctl.experiments.figures import plt, save_figure
 from pkmctl.experiments.output import markdown_table, write_csv, write_json
 from pkmctl.experiments.runs import figure_links
 from pkmctl.loop import run_batch
-from pkmctl.plant.flexible import Transmission
+from pkmctl.plant.flexible import Transmission, natural_frequencies
 from pkmctl.robots import G_EARTH
 from pkmctl.trajectory import PROFILES, Profile
 
@@ -56,8 +56,17 @@ def modal(out: Path, scenario) -> tuple[dict, list[Path]]:
         ax.invert_yaxis()
         ax.legend(fontsize=8, loc="lower right")
     files = save_figure(fig, out / "vibrations_modal_map")
+    points = {"centre": robot.geometry.centre, "first stop (20 G)": Xi, "second stop (20 G)": Xf,
+              "upper centre": np.array([0.0, 0.75]), "lower centre": np.array([0.0, 1.05]),
+              "left, z = 1.0 m": np.array([-0.3, 1.0]), "right, z = 1.0 m": np.array([0.3, 1.0])}
+    table = {}
+    for name, X in points.items():
+        q = robot.igm(X)
+        table[name] = {"X_m": [float(v) for v in X],
+                       "free_Hz": natural_frequencies(robot, q, k).tolist(),
+                       "held_Hz": held_frequencies(robot, q, k).tolist()}
     summary = {"k_Nm_per_rad": k, "f_n_free_centre_Hz": t.f_n, "zeta": t.zeta,
-               "held_at_stop_points_Hz": stops}
+               "held_at_stop_points_Hz": stops, "points": table}
     for name in ("free_1", "free_2", "held_1", "held_2"):
         summary[f"{name}_range_Hz"] = [float(np.nanmin(m[name])), float(np.nanmax(m[name]))]
     return summary, files
@@ -221,6 +230,11 @@ def _markdown(base, modes: dict, table: dict, fixes: dict) -> str:
         f"{modes['held_1_range_Hz'][0]:.1f}–{modes['held_1_range_Hz'][1]:.1f} Hz with the rotors held "
         f"over the mapped workspace; {modes['held_at_stop_points_Hz'][0]:.1f} Hz at the stop points, "
         "which is what the residual vibration rings at.\n",
+        markdown_table(["point", "X [m]", "free: modes 1, 2 [Hz]", "rotors held: modes 1, 2 [Hz]"],
+                       [[name, f"({v['X_m'][0]:.3f}, {v['X_m'][1]:.3f})",
+                         " / ".join(f"{f:.1f}" for f in v["free_Hz"]),
+                         " / ".join(f"{f:.1f}" for f in v["held_Hz"])]
+                        for name, v in modes["points"].items()]),
         "Residual vibration over the dwells (worst dwell): oscillation peak-to-peak and RMS after "
         "removing the slow convergence, settling time into ±0.1 mm, dominant frequency; on the true "
         "platform x (mm) and on the motor encoders (mrad, what the paper saw):\n",
