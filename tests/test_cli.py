@@ -42,7 +42,8 @@ def test_reproduce_all_writes_every_table_and_a_self_contained_report(tmp_path):
                  "fig18_velocity_error_motor1_15G.png", "fig08_f_of_s.png"):
         assert (tmp_path / name).exists(), name
     md = (tmp_path / "report.md").read_text()
-    for heading in ("## Table 4", "## Table 6", "## Velocity observers", "## Stability analysis", "## Vibrations",
+    for heading in ("## Table 4", "## Table 6", "## Velocity observers", "## Stability analysis",
+                    "## Vibrations",
                     "## Deviations from the paper"):
         assert heading in md
     assert "[-1.47, 3.56]" in md  # the paper's value beside ours
