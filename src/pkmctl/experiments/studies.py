@@ -29,13 +29,18 @@ PAIRS = {"PD + HGO": "table4_pd", "DM + HGO": "table6_hgo", "DM + ABG": "table6_
 STROKE = 0.4
 
 
-def _metric(result, path: tuple, default=float("nan")) -> float:
+def _summary(result) -> dict | None:
+    """The study's numbers of one run (None if it failed): RMS, worst peak and stop error x, peak τ."""
     if isinstance(result, Exception):
-        return default
-    value = result.metrics()
-    for key in path:
-        value = value[key]
-    return float(value)
+        return None
+    m = result.metrics()
+    x = m["measured"]
+    return {"rms_x": x["rms_mm"]["x"], "max_x": float(np.max(np.abs(x["error_peaks_mm"]["x"]))),
+            "stop_x": float(np.max(np.abs(x["stop_point_errors_mm"]["x"]))),
+            "peak_tau": float(np.max(m["peak_abs_torque_Nm"]))}
+
+
+_NAN = {"rms_x": float("nan"), "max_x": float("nan"), "stop_x": float("nan"), "peak_tau": float("nan")}
 
 
 def reproduce_loads(out: Path, progress=None) -> list[Path]:
@@ -51,12 +56,9 @@ def reproduce_loads(out: Path, progress=None) -> list[Path]:
     for (c, m, sc), res in zip(scenarios, results, strict=True):
         t = table[c]
         t["M_tp"].append(float(m))
-        t["rms_x"].append(_metric(res, ("measured", "rms_mm", "x")))
-        failed = isinstance(res, Exception)
-        measured = {} if failed else res.metrics()["measured"]
-        t["max_x"].append(float("nan") if failed else float(np.max(np.abs(measured["error_peaks_mm"]["x"]))))
-        t["stop_x"].append(float("nan") if failed else
-                           float(np.max(np.abs(measured["stop_point_errors_mm"]["x"]))))
+        summary = _summary(res) or _NAN
+        for key in ("rms_x", "max_x", "stop_x"):
+            t[key].append(summary[key])
         t["status"].append("ok" if not isinstance(res, Exception) else str(res))
         if c == "DM" and not isinstance(res, Exception):
             a_nom = sc.robot.robot().dynamics.nominal_parameters()
@@ -110,12 +112,10 @@ def reproduce_accelerations(out: Path, progress=None) -> list[Path]:
     for (p, g, _), res in zip(scenarios, results, strict=True):
         t = table[p]
         t["G"].append(float(g))
-        t["rms_x"].append(_metric(res, ("measured", "rms_mm", "x")))
-        ok = not isinstance(res, Exception)
-        t["stop_x"].append(float(np.max(np.abs(res.metrics()["measured"]["stop_point_errors_mm"]["x"])))
-                           if ok else float("nan"))
-        t["peak_tau"].append(float(np.max(res.metrics()["peak_abs_torque_Nm"])) if ok else float("nan"))
-        t["status"].append("ok" if ok else str(res))
+        summary = _summary(res) or _NAN
+        for key in ("rms_x", "stop_x", "peak_tau"):
+            t[key].append(summary[key])
+        t["status"].append("ok" if not isinstance(res, Exception) else str(res))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
     for p, t in table.items():
         a1.semilogy(t["G"], t["rms_x"], "o-", label=p)
