@@ -88,9 +88,11 @@ def test_resume_skips_what_is_done_and_ends_with_one_row_per_point(tmp_path):
 
 
 def _start_sweep(scenario_file, out, n, workers=2):
+    # its own session: the sweep and its workers form one process group, like a shell job
     return subprocess.Popen([*CLI, "sweep", str(scenario_file), "--out", str(out), "--sample",
                              "plant.payload=uniform(0,1.5)", "--n", str(n), "--workers", str(workers)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
 
 
 def _wait_for_rows(out, minimum=1, timeout=120):
@@ -128,19 +130,23 @@ def _finish_and_check(scenario_file, out, n):
 def test_interrupted_sweep_resumes_without_duplicates(scenario_file, tmp_path, how):
     out, n = tmp_path / "s", 600
     proc = _start_sweep(scenario_file, out, n)
-    _wait_for_rows(out, 20)
-    if how == "kill the process":
-        proc.kill()
-        for kid in _children(proc.pid):
-            os.kill(kid, signal.SIGKILL)
-    elif how == "ctrl-c":
-        proc.send_signal(signal.SIGINT)
-    else:
-        workers = [k for k in _children(proc.pid)
-                   if b"LokyProcess" in Path(f"/proc/{k}/cmdline").read_bytes()]
-        assert workers, "no worker process found"
-        os.kill(workers[0], signal.SIGKILL)
-    _, err = proc.communicate(timeout=120)
+    try:
+        _wait_for_rows(out, 20)
+        if how == "kill the process":
+            os.killpg(proc.pid, signal.SIGKILL)  # the sweep and all its workers, at once
+        elif how == "ctrl-c":
+            os.killpg(proc.pid, signal.SIGINT)  # what a terminal sends to the foreground job
+        else:
+            workers = [k for k in _children(proc.pid)
+                       if b"LokyProcess" in Path(f"/proc/{k}/cmdline").read_bytes()]
+            assert workers, "no worker process found"
+            os.kill(workers[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # nothing of it may outlive the test
+        except ProcessLookupError:
+            pass
     done = len(sweep.read_rows(out / "rows"))
     assert 0 < done < n
     if how == "ctrl-c":
