@@ -62,3 +62,22 @@ def test_payload_changes_the_plant_not_the_controller():
     assert heavy.meta["scenario"]["plant"]["payload"] == 1.5
     # the DM model (no plate) is unchanged, so the heavier plate shows as larger errors
     assert (heavy.metrics()["measured"]["rms_mm"]["x"] > 1.2 * light.metrics()["measured"]["rms_mm"]["x"])
+
+
+def test_a_batch_gives_exactly_the_single_runs_and_keeps_failures_apart():
+    from pkmctl.experiments import paper_scenario
+    from pkmctl.loop import run_batch
+
+    scenarios = [paper_scenario("table4_dm", [f"plant.payload={p}", "trajectory.cycles=1"])
+                 for p in (0.0, 0.7, 1.4)]
+    scenarios.append(paper_scenario("table4_pd", ["controller.K_p=0", "controller.K_d=0"]))
+    scenarios.append(paper_scenario("table4_dm", ["trajectory.peak_g=80"]))
+    results = run_batch(scenarios)
+    for sc, res in zip(scenarios[:3], results[:3], strict=True):
+        single = simulate(sc)
+        for name in ("q", "q_m", "qdot_hat", "tau", "controller_state"):
+            np.testing.assert_array_equal(res[name], single[name])
+    assert isinstance(results[3], DivergenceError)
+    from pkmctl.errors import KinematicsError
+
+    assert isinstance(results[4], KinematicsError)
