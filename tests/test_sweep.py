@@ -128,7 +128,7 @@ def _finish_and_check(scenario_file, out, n):
 
 @pytest.mark.parametrize("how", ["kill the process", "ctrl-c", "kill a worker"])
 def test_interrupted_sweep_resumes_without_duplicates(scenario_file, tmp_path, how):
-    out, n = tmp_path / "s", 600
+    out, n = tmp_path / "s", 2000  # ≥ 8 s of work: the signal lands mid-sweep even on a loaded machine
     proc = _start_sweep(scenario_file, out, n)
     try:
         _wait_for_rows(out, 20)
