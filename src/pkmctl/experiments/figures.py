@@ -64,20 +64,28 @@ def trajectory_figure(run, robot, path: Path) -> list[Path]:
     return save_figure(fig, path)
 
 
-def tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
-    """Figures 11/14: one-cycle task-space tracking (desired and measured) for several runs, mm."""
+def _cycle_panels(runs: dict, path: Path, signal: str, reference: str | None, scale: float,
+                  ylabel: str, title: str, prefix: str = "") -> list[Path]:
+    """One cycle of ``signal`` (× ``scale``) for every run, one panel per column, reference grey."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     first = next(iter(runs.values()))
     mask = _one_cycle(first)
     t = first["t"][mask]
     for i, ax in enumerate(axes):
-        ax.plot(t, 1e3 * first["X_d"][mask, i], "k-", lw=2.5, alpha=0.35, label="desired")
+        if reference:
+            ax.plot(t, scale * first[reference][mask, i], "k-", lw=2.5, alpha=0.35, label="desired")
         for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
-            ax.plot(t, 1e3 * run["X_measured"][mask, i], linestyle=ls, label=label)
-        ax.set(xlabel="t [s]", ylabel=f"{'xz'[i]} [mm]", title=f"{title}: {'xz'[i]} axis")
+            ax.plot(t, scale * run[signal][mask, i], linestyle=ls, label=f"{prefix}{label}")
+        ax.set(xlabel="t [s]", ylabel=ylabel.format(i=i + 1, axis="xz"[i]),
+               title=title.format(i=i + 1, axis="xz"[i]))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
+    """Figures 11/15: one-cycle task-space tracking (desired and measured) for several runs, mm."""
+    return _cycle_panels(runs, path, "X_measured", "X_d", 1e3, "{axis} [mm]", f"{title}: {{axis}} axis")
 
 
 def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
@@ -99,16 +107,7 @@ def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
 
 def torque_figure(runs: dict, path: Path, title: str) -> list[Path]:
     """Figures 13/20–21: one-cycle applied torques per motor, N·m."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    first = next(iter(runs.values()))
-    mask = _one_cycle(first)
-    for i, ax in enumerate(axes):
-        for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
-            ax.plot(run["t"][mask], run["tau"][mask, i], linestyle=ls, label=label)
-        ax.set(xlabel="t [s]", ylabel=f"τ_{i + 1} [N·m]", title=f"{title}: motor {i + 1}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    return save_figure(fig, path)
+    return _cycle_panels(runs, path, "tau", None, 1.0, "τ_{i} [N·m]", f"{title}: motor {{i}}")
 
 
 def path_figure(runs: dict, path: Path, title: str) -> list[Path]:
@@ -129,19 +128,9 @@ def path_figure(runs: dict, path: Path, title: str) -> list[Path]:
 
 
 def velocity_tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
-    """Figure 17: one-cycle joint velocity — desired, true, and each observer's estimate, rad/s."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    first = next(iter(runs.values()))
-    mask = _one_cycle(first)
-    t = first["t"][mask]
-    for i, ax in enumerate(axes):
-        ax.plot(t, first["qdot_d"][mask, i], "k-", lw=2.5, alpha=0.35, label="desired q̇_d")
-        for (label, run), ls in zip(runs.items(), _STYLES, strict=False):
-            ax.plot(t, run["qdot_hat"][mask, i], linestyle=ls, label=f"estimate, {label}")
-        ax.set(xlabel="t [s]", ylabel=f"q̇_{i + 1} [rad/s]", title=f"{title}: motor {i + 1}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    return save_figure(fig, path)
+    """Figure 17: one-cycle joint velocity — desired and each observer's estimate, rad/s."""
+    return _cycle_panels(runs, path, "qdot_hat", "qdot_d", 1.0, "q̇_{i} [rad/s]", f"{title}: motor {{i}}",
+                         prefix="estimate, ")
 
 
 def velocity_error_figure(runs: dict, joint: int, path: Path, title: str, limit: float = 5.0) -> list[Path]:
