@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from pkmctl.errors import OutputError
 from pkmctl.loop import simulate
 from pkmctl.metrics import stop_point_errors
 from pkmctl.run import Run
@@ -25,7 +26,7 @@ def test_save_load_round_trip(run, tmp_path):
 
 def test_refuses_to_write_non_finite_signals(run, tmp_path):
     bad = Run({**run.signals, "q": np.full_like(run["q"], np.nan)}, run.meta)
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(OutputError, match="non-finite"):  # a PkmctlError: the CLI's one line, exit 2
         bad.save(tmp_path / "bad.npz")
     assert not list(tmp_path.iterdir())
 

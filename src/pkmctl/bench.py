@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.loop import integrate_held, prepare, run_compiled, simulate
 from pkmctl.period import control_period
 from pkmctl.scenario import load_scenario
@@ -169,7 +169,7 @@ def run(repeats: int = 15, compile_check: bool = True) -> dict:
     return out
 
 
-@njit(cache=True)
+@kernel
 def _periods(k0, steps, qm_log, rows, rp, op, ostate, vhat, cp, cstate, sp, sst, X, tau_prev, tau_cmd,
              tau_out):
     for k in range(k0, qm_log.shape[0]):

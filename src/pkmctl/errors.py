@@ -33,3 +33,7 @@ class DivergenceError(PkmctlError, RuntimeError):
 
 class ResourceError(PkmctlError):
     """A request would exceed a resource limit (memory); the message gives the estimate and the limit."""
+
+
+class OutputError(PkmctlError, ValueError):
+    """An output would not be valid (a non-finite value where a number must be); nothing was written."""

@@ -35,6 +35,7 @@ from numba import njit, prange, types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 from numba.experimental import structref
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import (
     CONTROLLER_STEP,
@@ -65,7 +66,7 @@ LOOP_SIGNATURE = types.UniTuple(types.int64, 3)(
 )
 
 
-@njit(cache=True)
+@kernel
 def rk4_step(deriv, pp, x, tau, h, k1, k2, k3, k4, tmp):
     """One classical RK4 step of ``ẋ = deriv(x, τ)`` with ``τ`` held; updates ``x`` in place."""
     nx = x.shape[0]
@@ -83,7 +84,7 @@ def rk4_step(deriv, pp, x, tau, h, k1, k2, k3, k4, tmp):
         x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@njit(LOOP_SIGNATURE, cache=True)
+@kernel(LOOP_SIGNATURE)
 def closed_loop(deriv, sense, check, pp, x0, rp,
                 obs_step, op, ostate, vhat0,
                 ctrl_step, cp, cstate, sp, sst,
@@ -275,7 +276,7 @@ structref.define_proxy(BoundDeriv, BoundDerivType, ["deriv"])
 BOUND_DERIV = BoundDerivType([("deriv", types.FunctionType(PLANT_DERIV))])
 
 
-@njit(BOUND_DERIV(types.FunctionType(PLANT_DERIV)), cache=True)
+@kernel(BOUND_DERIV(types.FunctionType(PLANT_DERIV)))
 def _bind_deriv(deriv):
     bound = structref.new(BOUND_DERIV)
     bound.deriv = deriv
@@ -297,7 +298,7 @@ def bind_deriv(deriv) -> BoundDeriv:
     return _bind_deriv(deriv)
 
 
-@njit(types.void(BOUND_DERIV, _V, _V, _V, types.float64, types.int64, _V, _V, _V, _V, _V), cache=True)
+@kernel(types.void(BOUND_DERIV, _V, _V, _V, types.float64, types.int64, _V, _V, _V, _V, _V))
 def step_plant(bound, pp, x, tau, h, substeps, k1, k2, k3, k4, tmp):
     """:func:`integrate_period` with the derivative of :func:`bind_deriv` (same arguments after it)."""
     integrate_period(bound.deriv, pp, x, tau, h, substeps, k1, k2, k3, k4, tmp)
@@ -334,7 +335,7 @@ def integrate_held(deriv, pp, x0, tau, Ts, substeps):
                            np.ascontiguousarray(tau, dtype=float), float(Ts), int(substeps))
 
 
-@njit(_M(types.FunctionType(PLANT_DERIV), _V, _V, _M, types.float64, types.int64), cache=True)
+@kernel(_M(types.FunctionType(PLANT_DERIV), _V, _V, _M, types.float64, types.int64))
 def _integrate_held(deriv, pp, x, tau, Ts, substeps):
     nx = x.shape[0]
     out = np.empty((tau.shape[0], nx))

@@ -28,8 +28,11 @@ defined (an empty window, a zero velocity amplitude) is ``None``, never NaN.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
+
+from pkmctl.compiler import kernel
 
 AXES = ("x", "z")
 
@@ -47,9 +50,60 @@ def window_slices(t: np.ndarray, windows: np.ndarray) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True)]
 
 
+@kernel
+def _columns(a):
+    """Per column of ``a`` (N ≥ 1 rows), in one pass: rows ``[min, max, max |·|, RMS]``."""
+    N, m = a.shape
+    out = np.empty((4, m))
+    for j in range(m):
+        lo = hi = a[0, j]
+        peak, s = abs(lo), 0.0
+        for k in range(N):
+            v = a[k, j]
+            lo, hi, peak = min(lo, v), max(hi, v), max(peak, abs(v))
+            s += v * v
+        out[0, j], out[1, j], out[2, j], out[3, j] = lo, hi, peak, math.sqrt(s / N)
+    return out
+
+
+@kernel
+def _fraction_above(a, limit):
+    """Per column of ``a``, the fraction of the rows with ``|a| > limit`` (per column)."""
+    N, m = a.shape
+    out = np.zeros(m)
+    for j in range(m):
+        for k in range(N):
+            if abs(a[k, j]) > limit[j]:
+                out[j] += 1.0
+        out[j] /= N
+    return out
+
+
+def columns(a: np.ndarray) -> np.ndarray:
+    """Per column of ``a`` (shape (N, m), N ≥ 1): rows min, max, max |·|, RMS (units of ``a``).
+
+    One compiled pass over the samples (the metrics cost time linear in the run, with a small
+    constant: numpy's column reductions on a run's few columns cost tens of µs each).
+
+    Parameters
+    ----------
+    a : ndarray, shape (N, m) or (N,)
+        Samples in rows.
+
+    Returns
+    -------
+    ndarray, shape (4, m)
+    """
+    a = np.asarray(a, dtype=float)
+    if a.shape[0] == 0:
+        raise ValueError("no samples")
+    return _columns(a.reshape(a.shape[0], -1))
+
+
 def error_peaks(err: np.ndarray, axes=AXES) -> dict[str, list[float]]:
     """``[min, max]`` of each column of ``err`` (m), returned in mm."""
-    return {ax: [float(1e3 * err[:, i].min()), float(1e3 * err[:, i].max())] for i, ax in enumerate(axes)}
+    c = columns(err)
+    return {ax: [float(1e3 * c[0, i]), float(1e3 * c[1, i])] for i, ax in enumerate(axes)}
 
 
 def signed_extreme(values: np.ndarray) -> float:
@@ -87,7 +141,8 @@ def stop_point_errors(t: np.ndarray, err: np.ndarray, windows: np.ndarray, axes=
 
 def rms(err: np.ndarray, axes=AXES) -> dict[str, float]:
     """RMS of each axis of ``err`` (m), in mm."""
-    return {ax: float(1e3 * np.sqrt(np.mean(err[:, i] ** 2))) for i, ax in enumerate(axes)}
+    c = columns(err)
+    return {ax: float(1e3 * c[3, i]) for i, ax in enumerate(axes)}
 
 
 def _percent(value: np.ndarray, amplitude: np.ndarray) -> list:
@@ -96,20 +151,17 @@ def _percent(value: np.ndarray, amplitude: np.ndarray) -> list:
 
 def velocity_estimation(qdot: np.ndarray, vhat: np.ndarray) -> dict[str, list]:
     """Peak and RMS velocity-estimation error per joint, rad/s and % of ``max |q̇|``."""
-    err = vhat - qdot
-    amp = np.max(np.abs(qdot), axis=0)
-    peak = np.max(np.abs(err), axis=0)
-    r = np.sqrt(np.mean(err**2, axis=0))
+    err = columns(np.asarray(vhat) - qdot)
+    amp, peak, r = columns(qdot)[2], err[2], err[3]
     return {"peak_rad_s": peak.tolist(), "rms_rad_s": r.tolist(), "amplitude_rad_s": amp.tolist(),
             "peak_percent": _percent(peak, amp), "rms_percent": _percent(r, amp)}
 
 
 def saturation(tau_cmd: np.ndarray, tau_max: np.ndarray) -> dict[str, list]:
     """Fraction of the periods whose command exceeded ``±tau_max``, and the largest command, per joint."""
-    over = np.abs(tau_cmd) > np.asarray(tau_max)
-    return {"fraction": over.mean(axis=0).tolist(),
-            "peak_command_Nm": np.max(np.abs(tau_cmd), axis=0).tolist(),
-            "limit_Nm": np.broadcast_to(tau_max, tau_cmd.shape[1:]).astype(float).tolist()}
+    limit = np.ascontiguousarray(np.broadcast_to(tau_max, tau_cmd.shape[1:]), dtype=float)
+    return {"fraction": _fraction_above(np.asarray(tau_cmd, dtype=float), limit).tolist(),
+            "peak_command_Nm": columns(tau_cmd)[2].tolist(), "limit_Nm": limit.tolist()}
 
 
 def dominant_frequency(x: np.ndarray, Ts: float, fmin: float = 5.0) -> float | None:
@@ -120,17 +172,28 @@ def dominant_frequency(x: np.ndarray, Ts: float, fmin: float = 5.0) -> float | N
     a bin. None when ``x`` carries no oscillation.
     """
     n = max(1024, 1 << int(np.ceil(np.log2(4 * x.size))))
-    spectrum = np.abs(np.fft.rfft(x * np.hanning(x.size), n=n))
-    freqs = np.fft.rfftfreq(n, Ts)
-    usable = np.flatnonzero(freqs > fmin)
-    if usable.size < 3 or not np.any(spectrum[usable] > 0):
+    window, freqs = _spectrum_grid(x.size, n, Ts)
+    first = int(np.searchsorted(freqs, fmin, side="right"))  # the first bin above fmin
+    if freqs.size - first < 3:
         return None
-    k = int(usable[np.argmax(spectrum[usable])])
-    if 0 < k < spectrum.size - 1 and np.all(spectrum[k - 1:k + 2] > 0):
-        a, b, c = np.log(spectrum[k - 1:k + 2])
+    spectrum = np.abs(np.fft.rfft(x * window, n=n))
+    k = first + int(np.argmax(spectrum[first:]))
+    if not spectrum[k] > 0:
+        return None
+    if 0 < k < spectrum.size - 1 and spectrum[k - 1] > 0 and spectrum[k + 1] > 0:
+        a, b, c = math.log(spectrum[k - 1]), math.log(spectrum[k]), math.log(spectrum[k + 1])
         shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c != 0 else 0.0
         return float((k + shift) * (freqs[1] - freqs[0]))
     return float(freqs[k])
+
+
+@functools.lru_cache(maxsize=16)
+def _spectrum_grid(samples: int, n: int, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Hann window of ``samples`` points and the frequencies (Hz) of an ``n``-point real FFT,
+    read-only (every dwell of a run, and of a sweep's runs, has the same)."""
+    window, freqs = np.hanning(samples), np.fft.rfftfreq(n, Ts)
+    window.flags.writeable = freqs.flags.writeable = False
+    return window, freqs
 
 
 @functools.lru_cache(maxsize=16)
@@ -154,13 +217,39 @@ def _dwell_oscillations(dev: np.ndarray, Ts: float, band: float) -> dict:
     ``±band`` about its final value (the mean of the dwell's last fifth).
     """
     V, pinv = _cubic_fit(dev.shape[1])
-    oscillation = dev - (dev @ pinv.T) @ V.T
-    final = dev[:, int(0.8 * dev.shape[1]):].mean(axis=1, keepdims=True)
-    outside = np.abs(dev - final) > band
-    last = dev.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1)
-    settle = np.where(outside.any(axis=1), (last + 1) * Ts, 0.0)
-    return {"peak_to_peak": np.ptp(oscillation, axis=1), "rms": np.sqrt(np.mean(oscillation**2, axis=1)),
-            "settling_time_s": settle, "oscillation": oscillation}
+    oscillation = np.empty_like(dev)
+    stats = _oscillations(np.ascontiguousarray(dev, dtype=float), V, pinv, band, oscillation)
+    return {"peak_to_peak": stats[0], "rms": stats[1], "settling_time_s": stats[2] * Ts,
+            "oscillation": oscillation}
+
+
+@kernel
+def _oscillations(dev, V, pinv, band, oscillation):
+    """Kernel of :func:`_dwell_oscillations`: rows ``[peak-to-peak, RMS, settling periods]`` per dwell;
+    the oscillation (``dev`` less its least-squares cubic ``V (V⁺ dev)``) into ``oscillation``."""
+    rows, L = dev.shape
+    out = np.zeros((3, rows))
+    tail = int(0.8 * L)
+    for r in range(rows):
+        c = np.zeros(4)
+        for i in range(4):
+            for k in range(L):
+                c[i] += pinv[i, k] * dev[r, k]
+        lo, hi, s, final = np.inf, -np.inf, 0.0, 0.0
+        for k in range(L):
+            v = dev[r, k] - (V[k, 0] * c[0] + V[k, 1] * c[1] + V[k, 2] * c[2] + V[k, 3] * c[3])
+            oscillation[r, k] = v
+            lo, hi, s = min(lo, v), max(hi, v), s + v * v
+        for k in range(tail, L):
+            final += dev[r, k]
+        final /= L - tail
+        last = -1
+        for k in range(L - 1, -1, -1):
+            if abs(dev[r, k] - final) > band:
+                last = k
+                break
+        out[0, r], out[1, r], out[2, r] = hi - lo, math.sqrt(s / L), last + 1
+    return out
 
 
 def residual_oscillation(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, band: float) -> dict:
@@ -230,8 +319,10 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.
         out[label] = {"error_peaks_mm": error_peaks(e, axes),
                       "stop_point_errors_mm": stop_point_errors(t, e, windows, axes),
                       "rms_mm": rms(e, axes)}
-    out["peak_abs_torque_Nm"] = np.max(np.abs(signals["tau"]), axis=0).tolist()
-    out["torque_roughness_Nm"] = np.sqrt(np.mean(np.diff(signals["tau"], axis=0) ** 2, axis=0)).tolist()
+    out["peak_abs_torque_Nm"] = columns(signals["tau"])[2].tolist()
+    tau = signals["tau"]
+    out["torque_roughness_Nm"] = (columns(np.diff(tau, axis=0))[3].tolist() if tau.shape[0] > 1
+                                  else [None] * tau.shape[1])
     if tau_max is not None:
         out["saturation"] = saturation(signals["tau_cmd"], tau_max)
     if "qdot" in signals:

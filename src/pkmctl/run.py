@@ -373,12 +373,14 @@ class Run:
 
         Raises
         ------
-        ValueError
+        OutputError
             If a signal has non-finite values (nothing is written).
         """
+        from pkmctl.errors import OutputError
+
         for name, value in self.signals.items():
             if not np.all(np.isfinite(value)):
-                raise ValueError(f"signal {name} has non-finite values; not saved")
+                raise OutputError(f"signal {name} has non-finite values; not saved")
         meta = json.dumps(finite_json(self.meta), allow_nan=False)
         np.savez_compressed(fh, __meta__=np.array(meta), **self.signals)
 

@@ -33,6 +33,7 @@ and :meth:`Scenario.set` all go through :func:`set_keys`, with one rule:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -351,8 +352,7 @@ class Scenario:
         out: dict = {"name": self.name}
         for sec in _SECTIONS:
             obj = getattr(self, sec)
-            d = {key_of(f): _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-            d = {k: v for k, v in d.items() if v is not None}
+            d = {k: _plain(v) for k, name in _keys_of(type(obj)) if (v := getattr(obj, name)) is not None}
             if sec in _REGISTRIES:
                 d = {"kind": obj.kind, **d}
             out[sec] = d
@@ -391,6 +391,12 @@ def safe_name(stem: str) -> str:
     """A file stem turned into a valid scenario name (unsafe characters become ``_``)."""
     name = re.sub(r"[^A-Za-z0-9._-]", "_", stem).lstrip("._-")[:100]
     return name or "scenario"
+
+
+@functools.cache
+def _keys_of(cls) -> tuple[tuple[str, str], ...]:
+    """``(key, field name)`` of every key of a section class, in order (once per class)."""
+    return tuple((key_of(f), f.name) for f in dataclasses.fields(cls))
 
 
 def _plain(v):

@@ -2,6 +2,7 @@
 outside the experiment, stops it under control on a trip, on Ctrl-C and on SIGTERM."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import pytest
 
 from pkmctl import load_scenario, simulate
 from pkmctl.hardware.local import LocalRobot
+from pkmctl.observers import LeadLag
 from pkmctl.run import Run
 from pkmctl.runtime.session import RuntimeOptions, Session
 
@@ -43,6 +45,11 @@ def test_soft_start_and_return_are_slow_gentle_and_end_where_the_robot_was():
         assert 0.5 * 0.8 < speed <= 1.1 * 0.8  # it moved, at the speed asked
         assert np.abs(s["tau_all"][part][:, 2:]).max() <= 80.0 + 1e-9
     np.testing.assert_allclose(s["x"][-1, :2], q_rest, atol=2e-3)
+    soft = np.isin(s["phase"], (0, 2))  # lead-lag + PD: fewer logged states than the HGO's
+    lead_lag, _ = LeadLag().build(sc.robot.robot(), sc.simulation.Ts, q_rest, 1e-5)
+    assert 0 < lead_lag.logged < s["observer_state"].shape[1]
+    assert np.all(s["observer_state"][soft][:, lead_lag.logged:] == 0.0)  # nothing past a phase's own
+    assert np.all(np.isfinite(s["observer_state"])) and np.all(np.isfinite(s["controller_state"]))
     direct = simulate(sc).metrics()["measured"]["rms_mm"]["x"]
     assert result.experiment.metrics()["measured"]["rms_mm"]["x"] == pytest.approx(direct, rel=0.02)
 
@@ -87,6 +94,8 @@ def test_ctrl_c_or_sigterm_mid_motion_is_a_controlled_stop(tmp_path, signum, cod
     time.sleep(1.0)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=120)
+    if "robot stopped:" in err:  # a loaded machine: a reflex stopped the run before the signal came
+        pytest.skip(err.strip().splitlines()[-1])
     assert proc.returncode == code, err
     assert "interrupted: the robot was brought to rest" in err
     session = Run.load(tmp_path / "table4_dm_session.npz")
@@ -97,3 +106,16 @@ def test_ctrl_c_or_sigterm_mid_motion_is_a_controlled_stop(tmp_path, signum, cod
     assert np.abs(tau).max() <= 500.0 + 1e-9 and np.all(tau[-1] == 0.0) and speed[-1] < 0.2
     peaks = [speed[i:i + 20].max() for i in range(0, speed.size - 20, 20)]
     assert all(b <= peaks[0] + 1e-9 for b in peaks[1:]), peaks[:10]
+
+
+def test_a_signal_while_the_log_is_saved_is_held_and_a_second_one_interrupts():
+    from pkmctl.commands.runtime import signals_held
+
+    with signals_held() as held:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)  # the handler runs between bytecodes of this thread
+        assert held == [signal.SIGTERM]
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from numba import njit
 from scipy.optimize import least_squares
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import PkmctlError
 
 
@@ -140,7 +140,7 @@ def simulate_experiment(system, u, fs: float, noise_rms: float = 0.0, seed: int 
     return y + noise_rms * np.random.default_rng(seed).standard_normal(y.shape)
 
 
-@njit(cache=True)
+@kernel
 def _run_siso(A, b, c, d, u):
     """``y_k = c·x_k + d u_k``, ``x_{k+1} = A x_k + b u_k`` from ``x_0 = 0``."""
     n = b.shape[0]

@@ -3,6 +3,8 @@ simulated robot in its own process (:mod:`pkmctl.runtime`, :mod:`pkmctl.hardware
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -85,14 +87,39 @@ def rt(
     result = Session(sc, backend, options, progress=progress).run()
     for warning in result.warnings:
         say(f"pkmctl: warning: {warning}")
-    with staged_output(out) as stage:
+    with signals_held() as held, staged_output(out) as stage:
         write_outputs(result, stage, sc.name)
     timing = timing_phrase(result.timing)
-    if result.outcome == "completed":
+    signum = result.signal if result.outcome == "interrupted" else (held[0] if held else None)
+    if result.outcome == "completed" and signum is None:
         say(f"{sc.name} on {robot}: completed; {timing}; results in {out}/")
         return
-    say(f"pkmctl: {result.message}; {timing}; log saved in {out}/")
-    sys.exit(128 + result.signal if result.outcome == "interrupted" and result.signal else 1)
+    what = "completed" if result.outcome == "completed" else result.message
+    during = "; interrupted while saving" if held and result.outcome != "interrupted" else ""
+    say(f"pkmctl: {what}{during}; {timing}; log saved in {out}/")
+    sys.exit(128 + signum if signum else 1)
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Hold the first SIGINT or SIGTERM while a robot's log is saved (a second one interrupts).
+
+    The motion is over by then; the log is the record of what the robot did, and of a trip. The
+    held signals are yielded as a list, in order, for the exit code.
+    """
+    held: list[int] = []
+
+    def hold(signum, frame):
+        if held:
+            raise KeyboardInterrupt
+        held.append(signum)
+
+    previous = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield held
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def timing_phrase(timing: dict) -> str:

@@ -65,8 +65,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.control.task_space import centre_scales, check_square, gravity_vector, invert, platform_mass
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import CONTROLLER_STEP, Component
@@ -220,7 +220,7 @@ class CartesianDualMode:
                          scratch=scratch_size(n, m))
 
 
-@njit(CONTROLLER_STEP, cache=True)
+@kernel(CONTROLLER_STEP)
 def cartesian_dual_mode_step(rp, cp, w, q_m, vhat, ref, tau):
     """One period of the Cartesian DM; updates ``θ̂ = w[:p]`` in place (the rest of ``w`` is working
     memory, :func:`scratch_size`). Allocation-free."""

@@ -48,8 +48,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.control.task_space import centre_scales, check_square, invert
 from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
@@ -143,7 +143,7 @@ class CartesianComputedTorque:
                          np.zeros(scratch_size(n, m)), (), scratch=scratch_size(n, m))
 
 
-@njit(CONTROLLER_STEP, cache=True)
+@kernel(CONTROLLER_STEP)
 def computed_torque_step(rp, cp, w, q_m, vhat, ref, tau):
     """One period of the law: ``τ = M̂ J_m⁻¹(Ẍ_d + K_d ė_X + K_p e_X − J̇_m q̇̂) + ĥ`` (N·m).
 

@@ -28,6 +28,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
@@ -169,7 +170,7 @@ def integrate_projected(rp, theta, sigma, cp, q_m, vhat, ref, n):
             theta[j] *= M / norm
 
 
-@njit(CONTROLLER_STEP, cache=True)
+@kernel(CONTROLLER_STEP)
 def dual_mode_step(rp, cp, theta, q_m, vhat, ref, tau):
     """One period of (6)–(11) with the stable adaptation sign; updates ``θ̂`` in place.
 

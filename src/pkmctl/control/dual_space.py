@@ -55,8 +55,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.control.dual_mode import DualModePacked, _errors, _rho, integrate_projected
 from pkmctl.control.task_space import centre_scales, check_square, gravity_vector, platform_mass
 from pkmctl.errors import ScenarioError
@@ -196,7 +196,7 @@ class DualSpace:
                          scratch=scratch_size(n, m))
 
 
-@njit(CONTROLLER_STEP, cache=True)
+@kernel(CONTROLLER_STEP)
 def dual_space_step(rp, cp, w, q_m, vhat, ref, tau):
     """One period: the DM's law and adaptation on ``θ̂ = w[:n+2]`` (as
     :func:`~pkmctl.control.dual_mode.dual_mode_step`), plus ``J_mᵀ[M̂_tot(Ẍ_d − g_vec) + K_X e_X + D_X ė_X]``.

@@ -87,9 +87,10 @@ from enum import IntEnum
 
 import numpy as np
 import scipy.linalg as sla
-from numba import njit, types
+from numba import types
 from scipy.optimize import minimize_scalar
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import PkmctlError
 
 TS_DEFAULT = 0.5e-3
@@ -1405,7 +1406,7 @@ def pack_controller(design, u_limit: float, H=None, anti_windup: bool = True
     return params, np.zeros(2 * n + m)
 
 
-@njit(types.float64(_V, _V, _V, _V), cache=True)
+@kernel(types.float64(_V, _V, _V, _V))
 def loop_shaping_step(cp, state, y, u):
     """One period of the loop-shaping controller with observer-form anti-windup (allocation-free).
 

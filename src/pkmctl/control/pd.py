@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
@@ -54,7 +54,7 @@ class PD:
         return Component("pd", pd_step, np.array([k * self.K_p, k * self.K_d, m_g]), np.zeros(0))
 
 
-@njit(CONTROLLER_STEP, cache=True)
+@kernel(CONTROLLER_STEP)
 def pd_step(rp, cp, state, q_m, vhat, ref, tau):
     """``τ = K_p (q_d − q_m) + K_d (q̇_d − q̇̂)`` (plus ``M_g·arm_gravity(q_m)`` when ``cp[2] ≠ 0``)."""
     n = q_m.shape[0]

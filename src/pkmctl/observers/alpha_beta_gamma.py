@@ -19,8 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import param, validate
 
@@ -73,7 +73,7 @@ class AlphaBetaGamma:
                          np.concatenate([q0, np.zeros(2 * n)]), names), np.zeros(n)
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def alpha_beta_gamma_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """Innovation at sample k, output ``v⁺(k)``, prediction for k + 1."""
     n = q_m.shape[0]

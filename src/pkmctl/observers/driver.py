@@ -9,15 +9,16 @@ k = 0, where the estimate is its initial one.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
+from numba import types
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP
 
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
 
 
-@njit(types.void(types.FunctionType(OBSERVER_STEP), _V, _V, _V, _M, _M, _M, _V, _M), cache=True)
+@kernel(types.void(types.FunctionType(OBSERVER_STEP), _V, _V, _V, _M, _M, _M, _V, _M))
 def _observe(step, rp, op, state, q_m, tau, ref, vhat0, out):
     vhat = vhat0.copy()
     out[0] = vhat

@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import validate
 
@@ -34,7 +34,7 @@ class FiniteDifference:
                          np.array(q0, dtype=float), tuple(f"q_m_prev{i + 1}" for i in range(n))), np.zeros(n)
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def finite_difference_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """``(q_m,k − q_m,k−1)/T_s``."""
     for i in range(q_m.shape[0]):

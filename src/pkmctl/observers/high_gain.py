@@ -31,6 +31,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.robots import model
@@ -196,7 +197,7 @@ def _step(rp, op, st, q_m, tau, vhat, full):
         vhat[i] = min(max(v, -vmax), vmax) if vmax > 0.0 else v
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def high_gain_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """One period of the observer with the simplified model (12)–(13).
 
@@ -205,7 +206,7 @@ def high_gain_step(rp, op, state, q_m, tau_prev, ref, vhat):
     _step(rp, op, state, q_m, tau_prev, vhat, False)
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def high_gain_full_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """One period of the observer with the full model (same state)."""
     _step(rp, op, state, q_m, tau_prev, vhat, True)

@@ -16,9 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy.linalg import solve_discrete_are
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import param, validate
@@ -73,7 +73,7 @@ class Kalman:
                          np.concatenate([q0, np.zeros(2 * n)]), names), np.zeros(n)
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def kalman_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """Predict with ``F``, correct with the steady-state gain, output the velocity."""
     n = q_m.shape[0]

@@ -21,8 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import param, validate
 
@@ -56,7 +56,7 @@ class LeadLag:
                          np.concatenate([q0, q0]), names), np.zeros(n)
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def lead_lag_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """One sample of the exactly discretised (17)."""
     n = q_m.shape[0]

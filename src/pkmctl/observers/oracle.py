@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import validate
 
@@ -33,7 +33,7 @@ class TrueVelocity:
                          np.zeros(0)), np.zeros(len(q0))
 
 
-@njit(OBSERVER_STEP, cache=True)
+@kernel(OBSERVER_STEP)
 def oracle_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """No-op: the loop writes the true velocity."""
     return

@@ -25,6 +25,8 @@ from enum import IntEnum
 import numpy as np
 from numba import njit, types
 
+from pkmctl.compiler import kernel
+
 _MASK32 = (1 << 32) - 1
 
 
@@ -120,7 +122,7 @@ def read_aux(aux, j, value):
     return min(max(value, -r), r)
 
 
-@njit(cache=True)
+@kernel
 def draw_gaussians(aux, out):
     """Fill ``out`` with standard normal deviates from the generator in ``aux`` (tests, experiments)."""
     for i in range(out.shape[0]):

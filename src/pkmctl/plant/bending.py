@@ -69,6 +69,7 @@ from numba import njit
 from scipy.linalg import block_diag, eigh
 from scipy.optimize import brentq
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import PLANT_CHECK, PLANT_DERIV, PLANT_SENSE
 from pkmctl.plant.accelerometer import Accelerometer
@@ -548,7 +549,7 @@ def _modal_system(pp, f0, x, u, dx, n, r, offs):
                     pp[oS + row * nr + k * r + l2] = s
 
 
-@njit(PLANT_DERIV, cache=True)
+@kernel(PLANT_DERIV)
 def bending_deriv(pp, x, u, dx):
     """``ẋ`` of the bending plant (module docstring); ``u = [τ (n), v_in (n)]``, or just ``τ``."""
     end = pp.shape[0]
@@ -594,7 +595,7 @@ def bending_deriv(pp, x, u, dx):
             dx[oy + a] = w * (f - x[oy + a])
 
 
-@njit(PLANT_SENSE, cache=True)
+@kernel(PLANT_SENSE)
 def bending_sense(pp, x, y):
     """The encoders on the motors (the hubs, or the rotors behind a compliant transmission), their
     true rates, then — when ``y`` has room — the accelerometer's filtered specific force."""
@@ -618,7 +619,7 @@ def bending_sense(pp, x, y):
             y[2 * n + a] = x[oy + a]
 
 
-@njit(PLANT_CHECK, cache=True)
+@kernel(PLANT_CHECK)
 def bending_check(pp, x):
     """Robot status of the tip-side configuration (the first n entries)."""
     return model.configuration_status(pp, x)

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
 from scipy.linalg import eigh
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import PLANT_CHECK, PLANT_DERIV, PLANT_SENSE
 from pkmctl.plant.actuation import FIELDS as ACTUATION_FIELDS
 from pkmctl.plant.actuation import ActuationPacked, actuation_block, effective_torque, lag_rates, lag_states
@@ -54,7 +54,7 @@ class FlexiblePacked(IntEnum):
 _F = FlexiblePacked
 
 
-@njit(PLANT_DERIV, cache=True)
+@kernel(PLANT_DERIV)
 def flexible_deriv(pp, x, tau, dx):
     """``ẋ`` of the two-inertia chains; arm side through the full dynamics under the spring torque."""
     n = tau.shape[0]
@@ -75,7 +75,7 @@ def flexible_deriv(pp, x, tau, dx):
     lag_rates(pp, a0, x, tau, lag, dx, n)
 
 
-@njit(PLANT_SENSE, cache=True)
+@kernel(PLANT_SENSE)
 def flexible_sense(pp, x, y):
     """The encoders are on the motors: they see ``θ_m`` (and the oracle ``θ̇_m``)."""
     m = y.shape[0]
@@ -83,7 +83,7 @@ def flexible_sense(pp, x, y):
         y[j] = x[m + j]
 
 
-@njit(PLANT_CHECK, cache=True)
+@kernel(PLANT_CHECK)
 def flexible_check(pp, x):
     """Robot status of the arm-side configuration."""
     return model.configuration_status(pp, x)  # the arm-side q, the first n entries

@@ -42,6 +42,8 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
+
 K_P_DEFAULT = 0.010
 """Bending moment per volt of one patch pair, N·m/V (module docstring)."""
 
@@ -144,7 +146,7 @@ def amplifier_output(ap, o, state):
     return min(max(ap[o + _A.BIAS] + state, ap[o + _A.V_OUT_MIN]), ap[o + _A.V_OUT_MAX])
 
 
-@njit(cache=True)
+@kernel
 def amplifier_step(ap, state, v_in):
     """Advance the amplifier one period under the held input ``v_in`` (V); return the output (V).
 

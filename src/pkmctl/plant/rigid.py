@@ -19,15 +19,15 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import PLANT_CHECK, PLANT_DERIV, PLANT_SENSE
 from pkmctl.plant.actuation import ActuationPacked, actuation_block, effective_torque, lag_rates, lag_states
 from pkmctl.plant.component import Plant
 from pkmctl.robots import model
 
 
-@njit(PLANT_DERIV, cache=True)
+@kernel(PLANT_DERIV)
 def rigid_deriv(pp, x, tau, dx):
     """``ẋ = [q̇, q̈ (, τ̇_a)]`` with ``q̈`` from the robot's full forward dynamics."""
     n = tau.shape[0]
@@ -60,7 +60,7 @@ def ideal_rigid_deriv(code: int):
     """
     robot = model.KERNELS[code]  # a closure variable: a constant of the compiled code, and of its cache key
 
-    @njit(PLANT_DERIV, cache=True)
+    @kernel(PLANT_DERIV)
     def ideal_deriv(pp, x, tau, dx):
         n = tau.shape[0]
         robot.forward_dynamics(pp, x, 0, tau, 0, dx, n)
@@ -70,14 +70,14 @@ def ideal_rigid_deriv(code: int):
     return ideal_deriv
 
 
-@njit(PLANT_SENSE, cache=True)
+@kernel(PLANT_SENSE)
 def rigid_sense(pp, x, y):
     """The encoders see the joint angles directly (rigid transmission)."""
     for j in range(y.shape[0]):
         y[j] = x[j]
 
 
-@njit(PLANT_CHECK, cache=True)
+@kernel(PLANT_CHECK)
 def rigid_check(pp, x):
     """Robot status of the configuration (0 when regular and in the working mode)."""
     return model.configuration_status(pp, x)  # reads the arm-side q, the first n entries

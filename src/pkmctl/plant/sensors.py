@@ -17,6 +17,8 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
+
 
 class EncoderPacked(IntEnum):
     """Layout of the encoder's parameter vector (:meth:`Encoder.packed`)."""
@@ -102,14 +104,14 @@ def read_angle(enc, angle):
     return delta * math.floor(angle / delta + 0.5) if delta > 0.0 else angle
 
 
-@njit(cache=True)
+@kernel
 def read_counts(enc, angles, counts):
     """The counts of each reading of ``angles`` into ``counts``, drawing the noise as the loop does."""
     for i in range(counts.shape[0]):
         counts[i] = math.floor(disturbed(enc, angles[i]) / enc[_E.DELTA] + 0.5)
 
 
-@njit(cache=True)
+@kernel
 def seed_encoder(enc):
     """Seed the encoder's noise in this thread, as a simulated run does at its start."""
     start_encoder(enc)

@@ -82,6 +82,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import KinematicsError, ScenarioError
 from pkmctl.robots.base import G_EARTH, as_points, check_non_negative, check_positive
 from pkmctl.schema import param, validate
@@ -708,7 +709,7 @@ class DeltaConfig:
         return Delta(geo, dyn)
 
 
-@njit(cache=True)
+@kernel
 def _axis(i):
     """``(cos φ_i, sin φ_i)`` of actuator ``i``."""
     if i == 0:
@@ -718,7 +719,7 @@ def _axis(i):
     return -0.5, -_SQRT3_2
 
 
-@njit(cache=True)
+@kernel
 def _igm_arm(p, i, x, y, z):
     """Knees-out joint angle of arm ``i`` reaching ``(x, y, z)``: ``(q_i, status)``."""
     l, L = p[_P.L_ARM], p[_P.L_FOREARM]
@@ -735,7 +736,7 @@ def _igm_arm(p, i, x, y, z):
     return math.atan2(z, a) - math.acos(c), OK
 
 
-@njit(cache=True)
+@kernel
 def igm_point(p, x, y, z):
     """IGM of one point: ``(q1, q2, q3, status)``, knees-out, in the assembly mode of the DGM."""
     q1, st = _igm_arm(p, 0, x, y, z)
@@ -753,7 +754,7 @@ def igm_point(p, x, y, z):
     return q1, q2, q3, OK
 
 
-@njit(cache=True)
+@kernel
 def _assembly_mode(p, q1, q2, q3, x, y, z):
     """OK if ``X`` is below the plane of the sphere centres (the DGM's solution), else a status.
 
@@ -775,7 +776,7 @@ def _assembly_mode(p, q1, q2, q3, x, y, z):
     return OK
 
 
-@njit(cache=True)
+@kernel
 def _sphere_centre(p, i, c, s):
     """Centre ``S_i = A_i − r e_i`` of forearm ``i``'s sphere for ``cos q_i = c, sin q_i = s``."""
     cp, sp = _axis(i)
@@ -783,12 +784,12 @@ def _sphere_centre(p, i, c, s):
     return rad * cp, rad * sp, p[_P.L_ARM] * s
 
 
-@njit(cache=True)
+@kernel
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit(cache=True)
+@kernel
 def _trilaterate(s1x, s1y, s1z, s2x, s2y, s2z, s3x, s3y, s3z, L):
     """Lower intersection of three spheres of radius ``L``: ``(x, y, z, status)``."""
     dx, dy, dz = s2x - s1x, s2y - s1y, s2z - s1z
@@ -814,7 +815,7 @@ def _trilaterate(s1x, s1y, s1z, s2x, s2y, s2z, s3x, s3y, s3z, L):
             s1z + u * exz + v * eyz + h * ezz, OK)
 
 
-@njit(cache=True)
+@kernel
 def _dgm_cs(p, c1, s1, c2, s2, c3, s3):
     s1x, s1y, s1z = _sphere_centre(p, 0, c1, s1)
     s2x, s2y, s2z = _sphere_centre(p, 1, c2, s2)
@@ -822,19 +823,19 @@ def _dgm_cs(p, c1, s1, c2, s2, c3, s3):
     return _trilaterate(s1x, s1y, s1z, s2x, s2y, s2z, s3x, s3y, s3z, p[_P.L_FOREARM])
 
 
-@njit(cache=True)
+@kernel
 def _cos_sin3(q1, q2, q3):
     return math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2), math.cos(q3), math.sin(q3)
 
 
-@njit(cache=True)
+@kernel
 def dgm_point(p, q1, q2, q3):
     """DGM of one configuration: ``(x, y, z, status)``."""
     c1, s1, c2, s2, c3, s3 = _cos_sin3(q1, q2, q3)
     return _dgm_cs(p, c1, s1, c2, s2, c3, s3)
 
 
-@njit(cache=True)
+@kernel
 def _forearm(p, i, c, s, x, y, z):
     """Forearm vector ``u_i = X − S_i``, ``b_i = u_iᵀv_i`` and ``u_iᵀw_i`` of arm ``i``.
 
@@ -850,7 +851,7 @@ def _forearm(p, i, c, s, x, y, z):
     return ux, uy, uz, b, uw, vx, vy, vz
 
 
-@njit(cache=True)
+@kernel
 def _inverse3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
     """Determinant and inverse (row-major) of a 3×3 matrix, by the adjugate."""
     c00 = a11 * a22 - a12 * a21
@@ -865,7 +866,7 @@ def _inverse3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
             c02 * inv, (a01 * a20 - a00 * a21) * inv, (a00 * a11 - a01 * a10) * inv)
 
 
-@njit(cache=True)
+@kernel
 def kinematics_point(p, q1, q2, q3, d1, d2, d3):
     """Position, Jacobian and ``J̇q̇`` at one state.
 
@@ -904,7 +905,7 @@ def kinematics_point(p, q1, q2, q3, d1, d2, d3):
     return (x, y, z, J00, J01, J02, J10, J11, J12, J20, J21, J22, jx, jy, jz, OK)
 
 
-@njit(cache=True)
+@kernel
 def forward_dynamics_point(p, q1, q2, q3, d1, d2, d3, t1, t2, t3):
     """Full-model joint accelerations at one state: ``(q̈1, q̈2, q̈3, status)``, rad/s²."""
     r = kinematics_point(p, q1, q2, q3, d1, d2, d3)
@@ -935,7 +936,7 @@ def simplified_dynamics_point(p, q1, q2, q3, d1, d2, d3, t1, t2, t3):
             (t3 + Mg * l * math.cos(q3) - fv * d3) / Ia, OK)
 
 
-@njit(cache=True)
+@kernel
 def configuration_status_point(p, q1, q2, q3):
     """0 if ``q`` is a regular configuration of the knees-out working mode, else a status code.
 
@@ -955,7 +956,7 @@ def configuration_status_point(p, q1, q2, q3):
     return OK
 
 
-@njit(cache=True)
+@kernel
 def condition_number_point(J00, J01, J02, J10, J11, J12, J20, J21, J22):
     """2-norm condition number of a 3×3 matrix from the extreme eigenvalues of ``JᵀJ``."""
     a = J00 * J00 + J10 * J10 + J20 * J20
@@ -968,7 +969,7 @@ def condition_number_point(J00, J01, J02, J10, J11, J12, J20, J21, J22):
     return math.sqrt(hi / lo) if lo > 0.0 else math.inf
 
 
-@njit(cache=True)
+@kernel
 def _sym3_extreme_eigenvalues(a, b, c, d, e, f):
     """Smallest and largest eigenvalues of ``[[a, d, f], [d, b, e], [f, e, c]]`` (cyclic Jacobi).
 
@@ -984,7 +985,7 @@ def _sym3_extreme_eigenvalues(a, b, c, d, e, f):
     return min(a, b, c), max(a, b, c)
 
 
-@njit(cache=True)
+@kernel
 def _jacobi_rotation(app, aqq, apq, arp, arq):
     """One Jacobi rotation zeroing ``a_pq``: new ``(a_pp, a_qq, a_pq, a_rp, a_rq)``."""
     if apq == 0.0:
@@ -1000,7 +1001,7 @@ def _jacobi_rotation(app, aqq, apq, arp, arq):
     return app - t * apq, aqq + t * apq, 0.0, cs * arp - sn * arq, sn * arp + cs * arq
 
 
-@njit(cache=True)
+@kernel
 def igm_batch(p, X, Q):
     """IGM of every row of ``X`` into ``Q``; returns the status of each row."""
     status = np.zeros(X.shape[0], dtype=np.int64)
@@ -1009,7 +1010,7 @@ def igm_batch(p, X, Q):
     return status
 
 
-@njit(cache=True)
+@kernel
 def dgm_batch(p, Q, X):
     """DGM of every row of ``Q`` into ``X``; returns the status of each row."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1018,14 +1019,14 @@ def dgm_batch(p, Q, X):
     return status
 
 
-@njit(cache=True)
+@kernel
 def _store3x3(J, k, a00, a01, a02, a10, a11, a12, a20, a21, a22):
     J[k, 0, 0], J[k, 0, 1], J[k, 0, 2] = a00, a01, a02
     J[k, 1, 0], J[k, 1, 1], J[k, 1, 2] = a10, a11, a12
     J[k, 2, 0], J[k, 2, 1], J[k, 2, 2] = a20, a21, a22
 
 
-@njit(cache=True)
+@kernel
 def jacobian_batch(p, Q, J, inverse):
     """``J`` (or ``J⁻¹`` if ``inverse``) at every row of ``Q`` into ``J`` (N, 3, 3)."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1040,7 +1041,7 @@ def jacobian_batch(p, Q, J, inverse):
     return status
 
 
-@njit(cache=True)
+@kernel
 def jdot_qdot_batch(p, Q, Qd, out):
     """``J̇ q̇`` at every row of ``Q, Qd`` into ``out``."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1050,7 +1051,7 @@ def jdot_qdot_batch(p, Q, Qd, out):
     return status
 
 
-@njit(cache=True)
+@kernel
 def forward_dynamics_batch(p, Q, Qd, T, Qdd):
     """Full-model ``q̈`` at every row of ``Q, Qd`` under the torques ``T`` into ``Qdd``."""
     status = np.zeros(Q.shape[0], dtype=np.int64)

@@ -61,6 +61,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import KinematicsError, ScenarioError
 from pkmctl.robots.base import G_EARTH, OK, as_points, check_non_negative, check_positive
 from pkmctl.schema import param, validate
@@ -885,7 +886,7 @@ def _parallel_locus(p, XX, YY, det, status) -> np.ndarray:
 # -- compiled kernels (scalar, allocation-free) -------------------------------------------------
 
 
-@njit(cache=True)
+@kernel
 def _wrap(q):
     """``q`` (in (−2π, 2π]) wrapped into (−π/2, 3π/2]."""
     if q <= -0.5 * math.pi:
@@ -895,7 +896,7 @@ def _wrap(q):
     return q
 
 
-@njit(cache=True)
+@kernel
 def _chain_angle(l, L, px, sigma, x, y):
     """IGM of one chain: ``(q_i, status)``; UNREACHABLE, or SERIAL_SINGULAR for a folded chain."""
     rx, ry = x - px, y
@@ -908,7 +909,7 @@ def _chain_angle(l, L, px, sigma, x, y):
     return _wrap(math.atan2(ry, rx) + sigma * math.acos(c)), OK
 
 
-@njit(cache=True)
+@kernel
 def _igm_raw(p, x, y):
     """Both IGM branches of the working mode, without the regularity checks: ``(q1, q2, status)``."""
     l, L = p[_P.L_ARM], p[_P.L_FOREARM]
@@ -921,7 +922,7 @@ def _igm_raw(p, x, y):
     return q1, q2, OK
 
 
-@njit(cache=True)
+@kernel
 def _terms(p, c1, s1, c2, s2, x, y):
     """Forearm vectors ``u_i``, ``b_i = a_i × u_i`` and ``det A``: ``(u1x, u1y, u2x, u2y, b1, b2, det)``."""
     l = p[_P.L_ARM]
@@ -932,7 +933,7 @@ def _terms(p, c1, s1, c2, s2, x, y):
     return u1x, u1y, u2x, u2y, b1, b2, u1x * u2y - u1y * u2x
 
 
-@njit(cache=True)
+@kernel
 def _singular(p, b1, b2, det):
     """PARALLEL_SINGULAR or SERIAL_SINGULAR if ``det A`` or a ``b_i`` is (relatively) zero, else OK."""
     l, L = p[_P.L_ARM], p[_P.L_FOREARM]
@@ -943,7 +944,7 @@ def _singular(p, b1, b2, det):
     return OK
 
 
-@njit(cache=True)
+@kernel
 def _mode_check(p, b1, b2, det):
     """OTHER_WORKING_MODE if a ``b_i`` has the wrong sign, OTHER_ASSEMBLY_MODE for ``det A``, else OK."""
     if b1 * p[_P.SIGMA_1] > 0.0 or b2 * p[_P.SIGMA_2] > 0.0:
@@ -953,7 +954,7 @@ def _mode_check(p, b1, b2, det):
     return OK
 
 
-@njit(cache=True)
+@kernel
 def igm_point(p, x, y):
     """IGM of one point in the working mode: ``(q1, q2, status)``.
 
@@ -972,13 +973,13 @@ def igm_point(p, x, y):
     return q1, q2, OK
 
 
-@njit(cache=True)
+@kernel
 def dgm_point(p, q1, q2):
     """DGM of one configuration in the assembly mode: ``(x, y, status)``."""
     return _dgm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2))
 
 
-@njit(cache=True)
+@kernel
 def _dgm_cs(p, c1, s1, c2, s2):
     l, L = p[_P.L_ARM], p[_P.L_FOREARM]
     a1x, a1y = p[_P.P1X] + l * c1, l * s1
@@ -995,7 +996,7 @@ def _dgm_cs(p, c1, s1, c2, s2):
     return 0.5 * (a1x + a2x) - s * ey, 0.5 * (a1y + a2y) + s * ex, OK
 
 
-@njit(cache=True)
+@kernel
 def kinematics_point(p, q1, q2, d1, d2):
     """Position, Jacobian and ``J̇q̇`` at one state.
 
@@ -1024,7 +1025,7 @@ def kinematics_point(p, q1, q2, d1, d2):
     return x, y, J00, J01, J10, J11, jx, jy, OK
 
 
-@njit(cache=True)
+@kernel
 def jacobian_inverse_point(p, q1, q2):
     """``J⁻¹ = B⁻¹A`` at one configuration: ``(K00, K01, K10, K11, status)``, rad/m."""
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
@@ -1038,7 +1039,7 @@ def jacobian_inverse_point(p, q1, q2):
     return u1x / b1, u1y / b1, u2x / b2, u2y / b2, OK
 
 
-@njit(cache=True)
+@kernel
 def mode_signs_point(p, q1, q2):
     """Working-mode signs ``(σ_1, σ_2, status)`` of configuration ``q`` (end effector from the DGM)."""
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
@@ -1052,7 +1053,7 @@ def mode_signs_point(p, q1, q2):
     return (-1.0 if b1 > 0.0 else 1.0), (-1.0 if b2 > 0.0 else 1.0), OK
 
 
-@njit(cache=True)
+@kernel
 def forward_dynamics_point(p, q1, q2, d1, d2, t1, t2):
     """Full-model joint accelerations at one state: ``(q̈1, q̈2, status)``, rad/s² (zeros unless OK)."""
     _, _, J00, J01, J10, J11, jx, jy, st = kinematics_point(p, q1, q2, d1, d2)
@@ -1076,7 +1077,7 @@ def simplified_dynamics_point(p, q1, q2, d1, d2, t1, t2):
     return (t1 + Mg * l * math.cos(q1) - fv * d1) / Ia, (t2 + Mg * l * math.cos(q2) - fv * d2) / Ia, OK
 
 
-@njit(cache=True)
+@kernel
 def configuration_status_point(p, q1, q2):
     """OK if ``q`` is a regular configuration of the working and assembly modes, else a status code.
 
@@ -1100,7 +1101,7 @@ def configuration_status_point(p, q1, q2):
     return _mode_check(p, b1, b2, det)
 
 
-@njit(cache=True)
+@kernel
 def pose_status_point(p, q1, q2, x, y):
     """Status of a full pose ``(q, X)`` (e.g. from a simulator that integrates ``X`` too, or a measurement).
 
@@ -1116,7 +1117,7 @@ def pose_status_point(p, q1, q2, x, y):
     return _mode_check(p, b1, b2, det)
 
 
-@njit(cache=True)
+@kernel
 def _cond2(a, b, c, d):
     """2-norm condition number of ``[[a, b], [c, d]]``."""
     s = a * a + b * b + c * c + d * d
@@ -1125,7 +1126,7 @@ def _cond2(a, b, c, d):
     return math.sqrt((s + root) / max(s - root, 1e-300))
 
 
-@njit(cache=True)
+@kernel
 def map_point(p, x, y):
     """Singularity-map values at one point: ``(det A/L², cond(J), min |b_i|/(l L), status)``.
 
@@ -1146,7 +1147,7 @@ def map_point(p, x, y):
     return det / (L * L), cond, margin, _mode_check(p, b1, b2, det)
 
 
-@njit(cache=True)
+@kernel
 def _signed_det(p, x, y):
     """``(det A/L², ok)`` at the working mode's IGM of ``(x, y)``; ok False if unreachable or folded."""
     q1, q2, st = _igm_raw(p, x, y)
@@ -1160,7 +1161,7 @@ def _signed_det(p, x, y):
 # -- batch kernels (the NumPy-level methods) ---------------------------------------------------
 
 
-@njit(cache=True)
+@kernel
 def igm_batch(p, X, Q):
     """IGM of every row of ``X`` into ``Q``; returns the status of each row."""
     status = np.zeros(X.shape[0], dtype=np.int64)
@@ -1169,7 +1170,7 @@ def igm_batch(p, X, Q):
     return status
 
 
-@njit(cache=True)
+@kernel
 def dgm_batch(p, Q, X):
     """DGM of every row of ``Q`` into ``X``; returns the status of each row."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1178,7 +1179,7 @@ def dgm_batch(p, Q, X):
     return status
 
 
-@njit(cache=True)
+@kernel
 def jacobian_batch(p, Q, J, inverse):
     """``J`` (or ``J⁻¹ = B⁻¹A`` if ``inverse``) at every row of ``Q`` into ``J`` (N, 2, 2)."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1192,7 +1193,7 @@ def jacobian_batch(p, Q, J, inverse):
     return status
 
 
-@njit(cache=True)
+@kernel
 def jdot_qdot_batch(p, Q, Qd, out):
     """``J̇q̇`` at every row of ``Q, Qd`` into ``out``; returns the row statuses."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1202,7 +1203,7 @@ def jdot_qdot_batch(p, Q, Qd, out):
     return status
 
 
-@njit(cache=True)
+@kernel
 def forward_dynamics_batch(p, Q, Qd, T, Qdd):
     """Full-model ``q̈`` at every row of ``Q, Qd`` under torques ``T`` into ``Qdd``; row statuses."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1212,7 +1213,7 @@ def forward_dynamics_batch(p, Q, Qd, T, Qdd):
     return status
 
 
-@njit(cache=True)
+@kernel
 def configuration_status_batch(p, Q):
     """:func:`configuration_status_point` of every row of ``Q``."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -1221,7 +1222,7 @@ def configuration_status_batch(p, Q):
     return status
 
 
-@njit(cache=True)
+@kernel
 def map_batch(p, X):
     """:func:`map_point` of every row of ``X``: arrays ``(det A/L², cond, margin, status)``."""
     n = X.shape[0]
@@ -1232,7 +1233,7 @@ def map_batch(p, X):
     return det, cond, margin, status
 
 
-@njit(cache=True)
+@kernel
 def refine_locus_batch(p, A, B, out):
     """Bisect each segment ``A_k B_k`` (``det A`` of opposite signs) to a zero of ``det A`` into ``out``.
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.robots import delta, five_bar, par2
 
 UNKNOWN_ROBOT = 99
@@ -188,7 +189,7 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
     return UNKNOWN_ROBOT, 0.0
 
 
-@njit(cache=True)
+@kernel
 def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):
     """Joint references of every row (``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``, ``q̈ = J⁻¹(Ẍ − J̇q̇)``) and
     cond(J) into ``cond``; returns the row statuses."""
@@ -198,7 +199,7 @@ def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):
     return status
 
 
-@njit(cache=True)
+@kernel
 def dgm_batch(p, Q, X):
     """DGM of every row of ``Q`` into ``X``; returns the row statuses."""
     status = np.zeros(Q.shape[0], dtype=np.int64)

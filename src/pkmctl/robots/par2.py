@@ -26,6 +26,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import KinematicsError, ScenarioError
 from pkmctl.robots.base import G_EARTH, as_points, check_non_negative, check_positive
 from pkmctl.schema import param, validate
@@ -529,7 +530,7 @@ def _raise_on_status(status: np.ndarray, points: np.ndarray, fmt: str) -> None:
 # -- compiled kernels (scalar, allocation-free) -------------------------------------------------
 
 
-@njit(cache=True)
+@kernel
 def igm_point(p, x, z):
     """IGM of one point: ``(q1, q2, status)`` with elbows outward (σ = +1, −1)."""
     l, L = p[_P.L_ARM], p[_P.L_FOREARM]
@@ -548,7 +549,7 @@ def igm_point(p, x, z):
     return q[0], q[1], OK
 
 
-@njit(cache=True)
+@kernel
 def dgm_point(p, q1, q2):
     """DGM of one configuration: ``(x, z, status)``."""
     return _dgm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2))
@@ -573,7 +574,7 @@ def _dgm_cs(p, c1, s1, c2, s2):
     return 0.5 * (a1x + a2x) + r * nx, 0.5 * (a1z + a2z) + r * nz, OK
 
 
-@njit(cache=True)
+@kernel
 def forearm_terms(p, q1, q2, x, z):
     """Forearm vectors ``u_i`` and ``b_i = u_iᵀ v_i``: ``(u1x, u1z, u2x, u2z, b1, b2, detA)``."""
     return _forearm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2), x, z)
@@ -650,7 +651,7 @@ def simplified_dynamics_point(p, q1, q2, d1, d2, t1, t2):
     return a1, a2, OK
 
 
-@njit(cache=True)
+@kernel
 def configuration_status_point(p, q1, q2):
     """0 if ``q`` is a regular configuration of the elbows-out working mode, else a status code.
 
@@ -674,7 +675,7 @@ def configuration_status_point(p, q1, q2):
     return OK
 
 
-@njit(cache=True)
+@kernel
 def igm_batch(p, X, Q):
     """IGM of every row of ``X`` into ``Q``; returns the status of each row."""
     status = np.zeros(X.shape[0], dtype=np.int64)
@@ -683,7 +684,7 @@ def igm_batch(p, X, Q):
     return status
 
 
-@njit(cache=True)
+@kernel
 def dgm_batch(p, Q, X):
     """DGM of every row of ``Q`` into ``X``; returns the status of each row."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -692,7 +693,7 @@ def dgm_batch(p, Q, X):
     return status
 
 
-@njit(cache=True)
+@kernel
 def jacobian_batch(p, Q, J, inverse):
     """``J_m`` (or ``J_m⁻¹`` if ``inverse``) at every row of ``Q`` into ``J`` (N, 2, 2)."""
     status = np.zeros(Q.shape[0], dtype=np.int64)
@@ -706,7 +707,7 @@ def jacobian_batch(p, Q, J, inverse):
     return status
 
 
-@njit(cache=True)
+@kernel
 def jdot_qdot_batch(p, Q, Qd, out):
     """``J̇_m q̇`` at every row of ``Q, Qd`` into ``out``."""
     status = np.zeros(Q.shape[0], dtype=np.int64)

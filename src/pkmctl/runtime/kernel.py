@@ -14,9 +14,10 @@ process; bound, the call costs about 1.5 µs and everything stays in the on-disk
 
 from __future__ import annotations
 
-from numba import njit, types
+from numba import types
 from numba.experimental import structref
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import CONTROLLER_STEP, OBSERVER_STEP
 from pkmctl.period import control_period, joint_angles
 
@@ -39,7 +40,7 @@ STEPS = StepsType(
 )
 
 
-@njit(STEPS(types.FunctionType(OBSERVER_STEP), types.FunctionType(CONTROLLER_STEP)), cache=True)
+@kernel(STEPS(types.FunctionType(OBSERVER_STEP), types.FunctionType(CONTROLLER_STEP)))
 def _bind(observer, controller):
     steps = structref.new(STEPS)
     steps.observer = observer
@@ -52,7 +53,7 @@ def bind(observer, controller) -> Steps:
     return _bind(observer.step, controller.step)
 
 
-@njit(cache=True)
+@kernel
 def rt_period(
     k,
     row,
@@ -115,7 +116,9 @@ def rt_period(
         Working arrays: task position, joint angles, the torque sent last period (updated to this
         period's), the controller's command, the torque to send.
     log_qm, log_vhat, log_tau, log_ostate, log_cstate, log_mode : ndarray
-        The session's logs (``log_tau``: command then sent torque).
+        The session's logs (``log_tau``: command then sent torque). ``log_ostate`` and ``log_cstate``
+        get as many of the states as they have columns: give them the phase's own width (the
+        observer's and the controller's ``logged``), never more than their states hold.
     """
     n = qm.shape[0]
     if fresh or k == 0:

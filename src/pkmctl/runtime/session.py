@@ -362,7 +362,7 @@ class Session:
         """Run every phase's period once on scratch copies, so that nothing compiles on the clock."""
         n = self.n
         scratch = {
-            k: np.zeros((1,) + v.shape[1:], dtype=v.dtype) for k, v in self._allocate(phases[:1]).items()
+            k: np.zeros((1,) + v.shape[1:], dtype=v.dtype) for k, v in self._allocate(phases).items()
         }
         rp = self.prepared.robot.packed()
         for phase in phases:
@@ -396,8 +396,7 @@ class Session:
                 scratch["q_m"],
                 scratch["qdot_hat"],
                 scratch["tau_all"],
-                np.zeros((1, phase.observer.logged)),
-                np.zeros((1, phase.controller.logged)),
+                *_state_logs(phase, scratch),
                 scratch["supervisor_mode"],
             )
 
@@ -421,6 +420,7 @@ class Session:
                 )
             ostate, cstate = phase.observer.state0.copy(), phase.controller.state0.copy()
             vhat = phase.vhat0.copy()
+            state_logs = _state_logs(phase, logs)
             self.progress(f"phase: {PHASES[phase.kind]} ({phase.rows.shape[0] * self.Ts:.2f} s)")
             self._status["phase"] = PHASES[phase.kind]
             k, limit = 0, phase.rows.shape[0]
@@ -469,8 +469,7 @@ class Session:
                     logs["q_m"],
                     logs["qdot_hat"],
                     logs["tau_all"],
-                    logs["observer_state"],
-                    logs["controller_state"],
+                    *state_logs,
                     logs["supervisor_mode"],
                 )
                 t2 = now_ns()
@@ -659,3 +658,13 @@ class Session:
             "hardware": type(self.robot).__name__,
         }
         return Run(signals, meta)
+
+
+def _state_logs(phase: _Phase, logs: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The columns of the session's observer and controller state logs that ``phase`` fills.
+
+    The logs are as wide as the widest phase; a phase logs its own states only (the period kernel
+    copies as many as the log it is given has columns).
+    """
+    return (logs["observer_state"][:, : phase.observer.logged],
+            logs["controller_state"][:, : phase.controller.logged])

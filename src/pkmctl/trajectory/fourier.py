@@ -21,8 +21,8 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.robots import G_EARTH, model
 from pkmctl.schema import param, validate
@@ -226,7 +226,7 @@ def series(t, base_hz, q0, a, b):
     return q, C @ a.T + S @ b.T, (C * w) @ b.T - (S * w) @ a.T
 
 
-@njit(cache=True)
+@kernel
 def task_reference_batch(p, Q, Qd, Qdd, X, Xd, Xdd, cond):
     """``X = DGM(q)``, ``Ẋ = J q̇``, ``Ẍ = J q̈ + J̇ q̇`` and cond(J) of every row; returns each row's
     configuration status (0: regular; then the other outputs of that row are not meaningful)."""

@@ -15,13 +15,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import VIBRATION_STEP, Component
 from pkmctl.schema import validate
 
 
-@njit(VIBRATION_STEP, cache=True)
+@kernel(VIBRATION_STEP)
 def no_vibration_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
     """The stage of ``kind = "none"``: the auxiliary commands stay at zero, the torque untouched."""
     for j in range(u_aux.shape[0]):

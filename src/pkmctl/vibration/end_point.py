@@ -40,8 +40,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.kernels import VIBRATION_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
@@ -50,7 +50,7 @@ _H = 8
 """Header: ``[N, M, TS, OMEGA, ELASTIC, G, VERT, LP]``, then ``D_e (m)``; ``LP = exp(−2π f_f T_s)``."""
 
 
-@njit(VIBRATION_STEP, cache=True)
+@kernel(VIBRATION_STEP)
 def end_point_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
     """``τ += −Jᵀ F``, ``F`` the low-passed ``D_e (v̂_e − s J q̂̇ − (1 − s) Ẋ_d)``;
     ``state = [v̂ (m), F (m) | J (m·n), X (m), J̇q̇ (m)]``."""

@@ -24,13 +24,13 @@ import dataclasses
 import functools
 
 import numpy as np
-from numba import njit
 
 from pkmctl.analysis import reduced_model as rm
+from pkmctl.compiler import kernel
 from pkmctl.kernels import VIBRATION_STEP, Component
 
 
-@njit(VIBRATION_STEP, cache=True)
+@kernel(VIBRATION_STEP)
 def excitation_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
     """Play the stored excitation: ``u_aux = d·v_k`` (``vp = [p, N, d (p), v (N)]``), ``state = [k]``."""
     p, n = int(vp[0]), int(vp[1])

@@ -36,8 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from pkmctl.compiler import kernel
 from pkmctl.control import loop_shaping as ls
 from pkmctl.kernels import VIBRATION_STEP, Component
 from pkmctl.plant.bending import piezo_of
@@ -48,7 +48,7 @@ _H = 9
 """Header of the stage's parameters: ``[ND, P, N, AXIS, COLUMN, F0, SCHED, CP_LEN, ST_LEN]``."""
 
 
-@njit(VIBRATION_STEP, cache=True)
+@kernel(VIBRATION_STEP)
 def loop_shaping_stage_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
     """The scheduled loop-shaping stage (module docstring); ``state = [v, w (ND) | per design …]``."""
     nd, p, n = int(vp[0]), int(vp[1]), int(vp[2])
