@@ -45,3 +45,14 @@ def test_bad_rt_bench_options_are_one_line(tmp_path, args, message):
     res = pkmctl("bench", "--rt", *args, "--out", str(out), timeout=120)
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
     assert not out.exists()
+
+
+def test_the_steady_rate_leaves_out_the_start_up_and_the_outputs():
+    from pkmctl.bench import PERIODS_PER_RUN, steady_rate
+
+    # two workers start in 2 s, then finish a 16-run chunk every 0.1 s in turn; outputs take 1 s
+    marks = [(0.0, 0)] + [(2.0 + 0.1 * i, 16 * (i + 1)) for i in range(20)]
+    res = steady_rate(marks, 0.0, 2.0 + 0.1 * 19 + 1.0, workers=2)
+    assert res["steady_periods_per_s"] == pytest.approx(16 * PERIODS_PER_RUN / 0.1)
+    assert res["start_up_s"] == pytest.approx(2.0) and res["outputs_s"] == pytest.approx(1.0)
+    assert steady_rate(marks[:3], 0.0, 3.0, workers=2) == {}  # too few chunks to say

@@ -123,17 +123,53 @@ def batch_throughput(runs: int, mode: str) -> dict:
             cluster = LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             kwargs = {"scheduler": cluster.scheduler_address}
+        marks: list[tuple[float, int]] = []
         with tempfile.TemporaryDirectory() as out, PeakMemory() as mem:
             t0 = time.perf_counter()
-            result = run_sweep(base, spec, Path(out), **kwargs)
+            result = run_sweep(base, spec, Path(out), progress=lambda done, _: marks.append(
+                (time.perf_counter(), done)), **kwargs)
             elapsed = time.perf_counter() - t0
     finally:
         numba.set_num_threads(threads)
         if cluster is not None:
             cluster.close()
-    periods = runs * 2400
+    periods = runs * PERIODS_PER_RUN
+    workers = 1 if mode in ("serial", "prange") else cores  # processes finishing chunks
     return {"mode": mode, "runs": runs, "failed": result.failed, "seconds": elapsed,
-            "periods_per_s": periods / elapsed, "peak_rss_MiB": mem.peak}
+            "periods_per_s": periods / elapsed, "peak_rss_MiB": mem.peak,
+            "cores_used": 1 if mode == "serial" else (threads if mode == "prange" else cores),
+            **steady_rate(marks, t0, t0 + elapsed, workers)}
+
+
+PERIODS_PER_RUN = 2400
+"""Sampling periods of one Table 4 run (3 cycles at 2 kHz)."""
+
+
+def steady_rate(marks: list[tuple[float, int]], t0: float, t1: float, workers: int) -> dict:
+    """A sweep's rate once every worker is running, apart from its start-up and its outputs.
+
+    Parameters
+    ----------
+    marks : list of (float, int)
+        ``(time, rows done)`` at each progress report (after each finished chunk), s.
+    t0, t1 : float
+        The sweep's start and end, s.
+    workers : int
+        Processes running chunks: the rate is counted from the ``workers``-th finished chunk (by then
+        every worker has started), to the last.
+
+    Returns
+    -------
+    dict
+        ``steady_periods_per_s``, ``start_up_s`` (to the first finished chunk) and ``outputs_s``
+        (after the last: the sweep's Parquet, summary and plot); empty with too few chunks.
+    """
+    done = [(t, d) for t, d in marks if d > 0]
+    if len(done) < workers + 2:
+        return {}
+    (ta, da), (tb, db) = done[workers - 1], done[-1]
+    return {"steady_periods_per_s": PERIODS_PER_RUN * (db - da) / (tb - ta), "start_up_s": done[0][0] - t0,
+            "outputs_s": t1 - tb}
 
 
 def run(repeats: int = 15, compile_check: bool = True) -> dict:

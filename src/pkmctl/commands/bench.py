@@ -99,6 +99,11 @@ def _print_loop(res: dict) -> None:
             continue
         say(f"batch {b['mode']}: {b['runs']} Table 4 runs in {b['seconds']:.1f} s = "
             f"{b['periods_per_s'] / 1e3:.0f} k periods/s, peak RSS {b['peak_rss_MiB']:.0f} MiB")
+        if "steady_periods_per_s" in b:
+            limit = b["cores_used"] / (1e-6 * res["per_period_us_median"])
+            say(f"  once running: {b['steady_periods_per_s'] / 1e3:.0f} k periods/s = "
+                f"{b['steady_periods_per_s'] / limit:.2f} of {b['cores_used']} core(s) / loop cost; "
+                f"start-up {b['start_up_s']:.1f} s, outputs {b['outputs_s']:.1f} s")
 
 
 def _bench_rt(duration: float, transports: str, pacing: str, out: Path, json_: bool) -> None:
