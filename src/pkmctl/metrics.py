@@ -273,21 +273,35 @@ def residual_oscillation(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, ban
         (of the dwell with the largest peak-to-peak), plus ``band``; None values when no dwell has
         at least 8 samples.
     """
+    out, worst, Ts = _residual(t, dev, dwells, band)
+    return _with_frequency(out, worst, Ts)
+
+
+def _residual(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, band: float):
+    """:func:`residual_oscillation` but its ``dominant_hz``; with the worst dwell's oscillation (or
+    None) and the period, for :func:`_with_frequency` (the spectrum is the costly part: a run computes
+    it for its worst motor only)."""
     by_length: dict[int, list] = {}
     for s in window_slices(t, dwells):
         if s.stop - s.start >= 8:
             by_length.setdefault(s.stop - s.start, []).append(dev[s])
     if not by_length:
-        return {"peak_to_peak": None, "rms": None, "settling_time_s": None, "dominant_hz": None,
-                "band": band}
+        return ({"peak_to_peak": None, "rms": None, "settling_time_s": None, "dominant_hz": None,
+                 "band": band}, None, 0.0)
     Ts = float(t[1] - t[0])
     groups = [_dwell_oscillations(np.stack(rows), Ts, band) for rows in by_length.values()]
     worst = max(((g, int(np.argmax(g["peak_to_peak"]))) for g in groups),
                 key=lambda gk: gk[0]["peak_to_peak"][gk[1]])
     g, k = worst
-    return {"peak_to_peak": float(g["peak_to_peak"][k]), "rms": float(max(x["rms"].max() for x in groups)),
-            "settling_time_s": float(max(x["settling_time_s"].max() for x in groups)),
-            "dominant_hz": dominant_frequency(g["oscillation"][k], Ts), "band": band}
+    return ({"peak_to_peak": float(g["peak_to_peak"][k]), "rms": float(max(x["rms"].max() for x in groups)),
+             "settling_time_s": float(max(x["settling_time_s"].max() for x in groups)),
+             "dominant_hz": None, "band": band}, g["oscillation"][k], Ts)
+
+
+def _with_frequency(out: dict, worst: np.ndarray | None, Ts: float) -> dict:
+    if worst is not None:
+        out["dominant_hz"] = dominant_frequency(worst, Ts)
+    return out
 
 
 def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.ndarray | None = None,
@@ -329,11 +343,10 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.
         out["velocity_estimation"] = velocity_estimation(signals["qdot"], signals["qdot_hat"])
     if dwells is not None:
         motor = 1e3 * (signals["q_m"] - signals["q_d"])
-        motors = [residual_oscillation(t, motor[:, j], dwells, MOTOR_BAND_MRAD)
-                  for j in range(motor.shape[1])]
+        motors = [_residual(t, motor[:, j], dwells, MOTOR_BAND_MRAD) for j in range(motor.shape[1])]
         out["residual_oscillation"] = {
             "cause": "structural vibration" if flexible else "closed-loop ringing",
-            "motor_mrad": max(motors, key=lambda d: d["peak_to_peak"] or 0.0),
+            "motor_mrad": _with_frequency(*max(motors, key=lambda m: m[0]["peak_to_peak"] or 0.0)),
         }
         if "e_X_true" in signals:
             out["residual_oscillation"][f"platform_{axes[0]}_mm"] = residual_oscillation(

@@ -8,6 +8,8 @@ stops the sweep.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import io
 import os
 import threading
@@ -111,26 +113,40 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
     load_plugins()  # a worker process knows the user's kinds as the client does
     if threads:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    results: dict[int, object] = {}
-    scenarios = {}
-    for run_id, point in items:
-        try:
-            scenarios[run_id] = scenario_from_dict(set_keys(base, point.items())[0])
-        except ScenarioError as err:
-            results[run_id] = err
-    results.update(zip(scenarios, run_batch(list(scenarios.values())), strict=True))
-    rows = []
-    for run_id, point in items:
-        try:
-            row = row_of(run_id, point, results[run_id])
-        except PkmctlError as err:
-            row = row_of(run_id, point, err)
-        if row["status"] == "ok" and (signals_dir or return_signals):
-            _keep_signals(row, results[run_id], signals_dir, return_signals)
-        rows.append(row)
+    with _no_cyclic_gc():  # a chunk's objects are freed by reference counting; the collector only costs
+        results: dict[int, object] = {}
+        scenarios = {}
+        for run_id, point in items:
+            try:
+                scenarios[run_id] = scenario_from_dict(set_keys(base, point.items())[0])
+            except ScenarioError as err:
+                results[run_id] = err
+        results.update(zip(scenarios, run_batch(list(scenarios.values())), strict=True))
+        rows = []
+        for run_id, point in items:
+            try:
+                row = row_of(run_id, point, results[run_id])
+            except PkmctlError as err:
+                row = row_of(run_id, point, err)
+            if row["status"] == "ok" and (signals_dir or return_signals):
+                _keep_signals(row, results[run_id], signals_dir, return_signals)
+            rows.append(row)
     if log_dir:
         append_rows(Path(log_dir) / f"rows-{os.getpid()}.jsonl", [_loggable(r) for r in rows])
     return rows
+
+
+@contextlib.contextmanager
+def _no_cyclic_gc():
+    """Python's cyclic garbage collector off for the block (measured: 5 % of a serial sweep's time),
+    back as it was after."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _keep_signals(row: dict, run, signals_dir: str | None, return_bytes: bool) -> None:

@@ -76,8 +76,16 @@ class Reference:
 
     def rows(self) -> np.ndarray:
         """The reference as the closed loop reads it (:data:`pkmctl.kernels.REFERENCE_ROW`): rows
-        ``[q_d, q̇_d, q̈_d, X_d, Ẋ_d, Ẍ_d]``, shape (N, 3n + 3m)."""
-        return np.ascontiguousarray(np.hstack([self.q, self.qd, self.qdd, self.X, self.Xd, self.Xdd]))
+        ``[q_d, q̇_d, q̈_d, X_d, Ẋ_d, Ẍ_d]``, shape (N, 3n + 3m).
+
+        Built once per reference and shared (every run of a sweep with the same trajectory reads the
+        same rows): read it, do not write it.
+        """
+        rows = self.__dict__.get("_rows")
+        if rows is None:  # a frozen dataclass: the cache goes around __setattr__, as cached_property's
+            rows = np.ascontiguousarray(np.hstack([self.q, self.qd, self.qdd, self.X, self.Xd, self.Xdd]))
+            self.__dict__["_rows"] = rows
+        return rows
 
 
 def check_duration(duration: float, Ts: float, what: str) -> None:
