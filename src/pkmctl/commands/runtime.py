@@ -4,7 +4,6 @@ simulated robot in its own process (:mod:`pkmctl.runtime`, :mod:`pkmctl.hardware
 from __future__ import annotations
 
 import contextlib
-import signal
 import sys
 import warnings
 from pathlib import Path
@@ -107,6 +106,8 @@ def signals_held():
     The motion is over by then; the log is the record of what the robot did, and of a trip. The
     held signals are yielded as a list, in order, for the exit code.
     """
+    from pkmctl.signals import handled
+
     held: list[int] = []
 
     def hold(signum, frame):
@@ -114,12 +115,8 @@ def signals_held():
             raise KeyboardInterrupt
         held.append(signum)
 
-    previous = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with handled(hold):
         yield held
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def timing_phrase(timing: dict) -> str:

@@ -72,7 +72,6 @@ import re
 import signal
 import socket
 import sys
-import threading
 from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
@@ -100,6 +99,7 @@ from pkmctl.hardware.udp import SequenceTracker, parse_address
 from pkmctl.loop import bind_deriv, step_plant
 from pkmctl.plant.sensors import read_counts
 from pkmctl.runtime.pacing import DEFAULT_SPIN_NS, Pacer, now_ns, realtime_privileges
+from pkmctl.signals import handled
 
 STOP_TIME = 0.05
 """The watchdog's brake slows the robot by e⁻⁵ within this time, s."""
@@ -930,19 +930,12 @@ class _Stop:
 def _signals():
     """SIGINT and SIGTERM end the loop cleanly (in the main thread; elsewhere nothing is installed)."""
     stop = _Stop()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
 
     def handler(signum, frame):
         stop.requested, stop.signal = True, signal.Signals(signum).name
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with handled(handler):
         yield stop
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 def serve(scenario, *, shm: str | None = None, udp=None, allow_remote: bool = False, q_start=None,

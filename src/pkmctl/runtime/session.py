@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import gc
 import math
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -42,6 +41,7 @@ from pkmctl.hardware.interface import Feedback, HardwareError
 from pkmctl.runtime.kernel import bind, rt_period
 from pkmctl.runtime.pacing import Pacer, now_ns, realtime_privileges, release_memory_lock
 from pkmctl.runtime.timing import timing_summary
+from pkmctl.signals import handled
 from pkmctl.supervisor import STOPPED, SupervisorState, trip_report
 
 SOFT, EXPERIMENT, RETURN = 0, 1, 2
@@ -307,22 +307,20 @@ class Session:
         logs = self._allocate(phases)
         self._warm_up(phases, feedback)
         self.warnings += self._privileges()
-        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         status = None
-        gc.disable()
-        try:
-            robot.activate()
-            self.progress(f"connected: {self.n} motors, drives enabled")
-            status = self._start_status()
-            outcome, message, rows_done = self._loop(phases, logs, feedback)
-        finally:
-            gc.enable()
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-            self._stop_status(status)
-            if self.options.cpu is not None or self.options.rt_priority is not None:
-                release_memory_lock()
-            unanswered = self._disable()
+        with handled(self._on_signal):  # a stop request, from here until the drives are disabled
+            gc.disable()
+            try:
+                robot.activate()
+                self.progress(f"connected: {self.n} motors, drives enabled")
+                status = self._start_status()
+                outcome, message, rows_done = self._loop(phases, logs, feedback)
+            finally:
+                gc.enable()
+                self._stop_status(status)
+                if self.options.cpu is not None or self.options.rt_priority is not None:
+                    release_memory_lock()
+                unanswered = self._disable()
         return self._result(outcome, message, phases, logs, rows_done, unanswered)
 
     def _disable(self) -> str | None:
