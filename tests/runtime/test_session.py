@@ -15,6 +15,7 @@ from pkmctl import load_scenario, simulate
 from pkmctl.hardware.local import LocalRobot
 from pkmctl.observers import LeadLag
 from pkmctl.run import Run
+from pkmctl.runtime.kernel import rt_period
 from pkmctl.runtime.session import RuntimeOptions, Session
 
 CLI = [sys.executable, "-m", "pkmctl.cli"]
@@ -119,3 +120,28 @@ def test_a_signal_while_the_log_is_saved_is_held_and_a_second_one_interrupts():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.01)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_the_warm_up_calls_the_period_with_every_type_the_session_will(monkeypatch):
+    import numba
+
+    import pkmctl.runtime.session as session_module
+
+    calls = {"warm-up": set(), "session": set()}
+    stage = ["session"]
+
+    def recording(*args):
+        calls[stage[0]].add(tuple(numba.typeof(a) for a in args))
+        return rt_period(*args)
+
+    class Recorded(Session):
+        def _warm_up(self, phases, feedback):
+            stage[0] = "warm-up"
+            super()._warm_up(phases, feedback)
+            stage[0] = "session"
+
+    monkeypatch.setattr(session_module, "rt_period", recording)
+    sc = load_scenario("table4_dm", ["trajectory.cycles=1"])
+    result = Recorded(sc, LocalRobot(sc, q_start=np.array([2.0, 1.0]))).run()  # soft start, HGO, return
+    assert result.outcome == "completed"
+    assert calls["session"] <= calls["warm-up"]  # nothing the session calls is compiled on the clock

@@ -357,10 +357,14 @@ class Session:
         return [f"not granted: {', '.join(refused)}"] if refused else []
 
     def _warm_up(self, phases: list[_Phase], feedback: Feedback) -> None:
-        """Run every phase's period once on scratch copies, so that nothing compiles on the clock."""
+        """Run every phase's period once on scratch copies, so that nothing compiles on the clock.
+
+        The scratch logs have two rows, as the session's have many: a phase's columns of a one-row log
+        would be a contiguous array, of another Numba type than the session's, compiled on the clock.
+        """
         n = self.n
         scratch = {
-            k: np.zeros((1,) + v.shape[1:], dtype=v.dtype) for k, v in self._allocate(phases).items()
+            k: np.zeros((2,) + v.shape[1:], dtype=v.dtype) for k, v in self._allocate(phases).items()
         }
         rp = self.prepared.robot.packed()
         for phase in phases:
