@@ -47,6 +47,7 @@ from matplotlib import animation
 from PIL import Image
 
 from pkmctl.errors import PkmctlError
+from pkmctl.signals import handled
 
 FORMATS = {".gif": "pillow", ".mp4": "ffmpeg"}
 """Animation file suffixes and the matplotlib writer each needs."""
@@ -623,13 +624,21 @@ def animate(runs, path: str | Path, *, magnify: float = DEFAULT_MAGNIFY, fps: fl
     robots = {label: (robots or {}).get(label) or robot_of(run) for label, run in runs.items()}
     fig, panels = build_figure(runs, robots, magnify, view, trail, frames, fit)
     fig.set_dpi(dpi)
+    stop: list[int] = []
     with _atomic(path) as tmp:
         writer.setup(fig, str(tmp), dpi=dpi)
         try:
-            for done, rgba in enumerate(blitted_frames(fig, panels, first["t"][frames]), 1):
-                writer.add_rgba(rgba)
-                if progress is not None:
-                    progress(done, frames.size)
+            # Ctrl-C is taken between frames: raised inside matplotlib's renderer, it came out as
+            # "ValueError: Invalid affine transformation matrix"
+            with handled(lambda signum, frame: stop.append(signum)):
+                for done, rgba in enumerate(blitted_frames(fig, panels, first["t"][frames]), 1):
+                    if stop:
+                        raise KeyboardInterrupt
+                    writer.add_rgba(rgba)
+                    if progress is not None:
+                        progress(done, frames.size)
+                if stop:
+                    raise KeyboardInterrupt
         except BaseException:
             if isinstance(writer, animation.FFMpegWriter):  # let ffmpeg end before its file is removed
                 with contextlib.suppress(Exception):

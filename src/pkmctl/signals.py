@@ -1,8 +1,9 @@
 """SIGINT and SIGTERM (Ctrl-C, and a polite kill) handled for a block of code, then restored.
 
 One rule for every part of pkmctl that must not be cut short: the simulated robot's loop (it ends
-cleanly), a real-time session (a controlled stop) and the saving of a robot's log (held, then the
-exit code says it).
+cleanly), a real-time session (a controlled stop), the saving of a robot's log (held, then the
+exit code says it) and an animation's frames (Ctrl-C taken between frames: raised inside
+matplotlib's renderer, it came out as another error).
 """
 
 from __future__ import annotations
