@@ -57,9 +57,11 @@ def test_error_peaks_min_is_never_above_max():
             assert lo <= hi
 
 
-def test_signed_extreme_keeps_the_sign_of_the_largest_magnitude():
-    assert M.signed_extreme(np.array([0.3, -0.5, 0.4])) == -0.5
-    assert M.signed_extreme(np.array([-0.3, 0.5, -0.4])) == 0.5
+def test_a_stop_point_error_keeps_the_sign_of_the_largest_magnitude_and_is_none_without_samples():
+    t = np.arange(6) * DT
+    err = np.array([[0.3, -0.3], [-0.5, 0.5], [0.4, -0.4], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]) * 1e-3
+    out = M.stop_point_errors(t, err, np.array([[0.0, 0.375], [10.0, 11.0]]))  # the second: no sample
+    assert out == {"x": [pytest.approx(-0.5), None], "z": [pytest.approx(0.5), None]}
 
 
 # -- windows and stop points --------------------------------------------------------------------

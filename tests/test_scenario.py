@@ -176,3 +176,27 @@ def test_load_scenario_data_returns_the_notes_of_kind_changes():
 
 def test_default_scenario_is_table4_dm():
     assert Scenario().controller == paper_scenario("table4_dm").controller
+
+
+@pytest.mark.parametrize("items", [
+    [("plant.payload", 0.7)],
+    [("observer.kind", "lead_lag")],
+    [("observer.kind", "lead_lag"), ("observer.epsilon", 0.01)],  # a key lead-lag lacks
+    [("controller.K_p", -1.0)],  # out of range
+    [("plant.payload", 0.5), ("controller.kind", "pd"), ("controller.K_p", 900.0)],
+    [("plant.payload", 0.5), ("plant.payload", 0.6)],  # twice
+    [("nosuch.key", 1)],
+], ids=["one key", "kind", "kind and a key it lacks", "out of range", "two sections", "twice", "no section"])
+def test_a_sweep_point_validated_by_its_sections_is_the_whole_scenario_validated(items):
+    from pkmctl.scenario import scenario_from_dict, scenario_with, set_keys
+
+    data = load_scenario_data("table4_dm", [], [])[0]
+    base = scenario_from_dict(data)
+    outcomes = []
+    builds = (lambda: scenario_from_dict(set_keys(data, items)[0]), lambda: scenario_with(base, data, items))
+    for build in builds:
+        try:
+            outcomes.append(build())
+        except ScenarioError as err:
+            outcomes.append(str(err))
+    assert outcomes[0] == outcomes[1]

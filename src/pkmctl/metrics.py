@@ -106,11 +106,6 @@ def error_peaks(err: np.ndarray, axes=AXES) -> dict[str, list[float]]:
     return {ax: [float(1e3 * c[0, i]), float(1e3 * c[1, i])] for i, ax in enumerate(axes)}
 
 
-def signed_extreme(values: np.ndarray) -> float:
-    """The entry of largest magnitude, with its sign."""
-    return float(values[np.argmax(np.abs(values))])
-
-
 def stop_point_errors(t: np.ndarray, err: np.ndarray, windows: np.ndarray, axes=AXES) -> dict[str, list]:
     """Worst signed error (mm) per axis at each of the two stop points, over all cycles.
 
@@ -128,15 +123,31 @@ def stop_point_errors(t: np.ndarray, err: np.ndarray, windows: np.ndarray, axes=
     dict
         Per axis ``[first stop, second stop]`` in mm; None for a stop with no sample in its windows.
     """
-    slices = window_slices(t, windows)
-    out: dict[str, list] = {ax: [None, None] for ax in axes}
-    for stop in (0, 1):
-        idx = [np.arange(s.start, s.stop) for s in slices[stop::2]]
-        idx = np.concatenate(idx) if idx else np.zeros(0, dtype=int)
-        if idx.size:
-            for i, ax in enumerate(axes):
-                out[ax][stop] = 1e3 * signed_extreme(err[idx, i])
-    return out
+    windows = np.asarray(windows, dtype=float).reshape(-1, 2)
+    lo = np.searchsorted(t, windows[:, 0], side="left")
+    hi = np.searchsorted(t, windows[:, 1], side="left")
+    extreme, samples = _stop_extremes(np.asarray(err, dtype=float), lo, hi)
+    return {ax: [float(1e3 * extreme[stop, i]) if samples[stop] else None for stop in (0, 1)]
+            for i, ax in enumerate(axes)}
+
+
+@kernel
+def _stop_extremes(err, lo, hi):
+    """Kernel of :func:`stop_point_errors`: per stop point (windows alternate) and column, the signed
+    error of largest magnitude over the rows ``lo[w] ≤ k < hi[w]`` (the first of equals, as
+    ``values[argmax |values|]``), and how many rows each stop point had."""
+    m = err.shape[1]
+    extreme, largest = np.zeros((2, m)), np.full((2, m), -1.0)
+    samples = np.zeros(2, dtype=np.int64)
+    for w in range(lo.shape[0]):
+        stop = w % 2
+        samples[stop] += max(hi[w] - lo[w], 0)
+        for k in range(lo[w], hi[w]):
+            for i in range(m):
+                v = err[k, i]
+                if abs(v) > largest[stop, i]:
+                    largest[stop, i], extreme[stop, i] = abs(v), v
+    return extreme, samples
 
 
 def rms(err: np.ndarray, axes=AXES) -> dict[str, float]:

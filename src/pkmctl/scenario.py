@@ -344,8 +344,7 @@ class Scenario:
         value
             The new value, as it would be written in a scenario file.
         """
-        data, _ = set_keys(self.to_dict(), [(key, value)])
-        return scenario_from_dict(data)
+        return scenario_with(self, self.to_dict(), [(key, value)])
 
     def to_dict(self) -> dict:
         """Nested plain-data form (the inverse of :func:`scenario_from_dict`)."""
@@ -433,14 +432,34 @@ def scenario_from_dict(data: dict) -> Scenario:
     for key in data:
         if key not in _SECTIONS:
             raise ScenarioError(f"unknown section [{key}] (known: {', '.join(_SECTIONS)})")
-    kwargs = {"name": name}
-    for sec in _SECTIONS:
-        body = data.get(sec, {})
-        if not isinstance(body, dict):
-            raise ScenarioError(f"[{sec}] must be a table of keys, got {body!r}")
-        body = {k: v for k, v in body.items() if k != "kind" or sec not in _REGISTRIES}
-        kwargs[sec] = _section(section_class(sec, data.get(sec, {})), body, sec)
-    return Scenario(**kwargs)
+    return Scenario(name=name, **{sec: _build_section(sec, data.get(sec, {})) for sec in _SECTIONS})
+
+
+def _build_section(sec: str, body) -> object:
+    """The validated section ``sec`` from its data (``kind`` included)."""
+    if not isinstance(body, dict):
+        raise ScenarioError(f"[{sec}] must be a table of keys, got {body!r}")
+    keys = {k: v for k, v in body.items() if k != "kind" or sec not in _REGISTRIES}
+    return _section(section_class(sec, body), keys, sec)
+
+
+def scenario_with(scenario: Scenario, data: dict, items) -> Scenario:
+    """``scenario_from_dict(set_keys(data, items)[0])`` for ``scenario = scenario_from_dict(data)``,
+    validating again only the sections the items touch (a sweep's points share all the others).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario built from ``data``.
+    data : dict
+        Scenario data (not modified).
+    items : iterable of (str, object)
+        ``("section.key", value)`` pairs, by the rule of :func:`set_keys`.
+    """
+    items = list(items)
+    touched = {split_key(k)[0] for k, _ in items}
+    changed, _ = set_keys({sec: data.get(sec, {}) for sec in touched}, items)
+    return dataclasses.replace(scenario, **{sec: _build_section(sec, changed[sec]) for sec in touched})
 
 
 SECTION_CACHE = 512

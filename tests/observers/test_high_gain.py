@@ -78,3 +78,19 @@ def test_with_the_true_model_the_error_is_only_the_sampling_and_falls_as_ts_squa
         errors.append(np.abs(est - run["qdot"])[run["t"] > 0.05].max())
     assert errors[0] < 1e-4 * np.abs(run["qdot"]).max()
     assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.15)
+
+
+@pytest.mark.parametrize("a1, a2, eps", [(1.0, 1.0, 0.002), (3.0, 2.0, 1e-4), (2.0, 1.0, 5e-5),
+                                         (0.5, 4.0, 3e-3), (1.0, 1.0, 1e-9)])
+def test_the_rk4_amplification_is_that_of_the_error_dynamics_eigenvalues(a1, a2, eps):
+    Ts, hgo = 5e-4, HighGain(epsilon=eps, alpha_1=a1, alpha_2=a2)
+    z = Ts / hgo.substeps / eps * np.roots([1.0, a1, a2])  # h λ, λ the eigenvalues of ë + a1/ε ė + a2/ε² e
+    with np.errstate(all="ignore"):
+        expected = np.max(np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24))
+    got = hgo.rk4_amplification(Ts)
+    assert got == pytest.approx(expected, rel=1e-9) if np.isfinite(expected) else got == float("inf")
+
+
+def test_an_overflowing_amplification_is_infinite_not_small():
+    assert HighGain(epsilon=2.3e-201).rk4_amplification(5e-4) == float("inf")
+    assert HighGain(alpha_1=1.34e154).rk4_amplification(5e-4) == float("inf")

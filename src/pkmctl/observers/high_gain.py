@@ -25,6 +25,8 @@ amplitude at 20 G), then outputs ``q̇̂(t_k)``, optionally clipped to ``±v_max
 
 from __future__ import annotations
 
+import cmath
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -96,11 +98,18 @@ class HighGain:
         RK4 with step ``h = T_s/substeps`` multiplies each mode by
         ``R(z) = 1 + z + z²/2 + z³/6 + z⁴/24``, ``z = hλ``.
         """
-        mu = np.roots([1.0, self.alpha_1, self.alpha_2])  # λ = μ/ε
-        with np.errstate(all="ignore"):
-            z = np.float64(Ts / self.substeps) / np.float64(self.epsilon) * mu
-            growth = np.max(np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24))
-        return float(growth) if np.isfinite(growth) else float("inf")
+        growth = 0.0
+        try:  # μ² + α_1 μ + α_2 = 0, λ = μ/ε (closed form: numpy's roots cost 20 µs a build)
+            root = cmath.sqrt(self.alpha_1**2 - 4.0 * self.alpha_2)
+            for mu in ((-self.alpha_1 + root) / 2.0, (-self.alpha_1 - root) / 2.0):
+                z = Ts / self.substeps / self.epsilon * mu
+                g = abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+                if not math.isfinite(g):  # overflowed to inf or nan: diverges
+                    return float("inf")
+                growth = max(growth, g)
+        except (OverflowError, ZeroDivisionError):
+            return float("inf")
+        return growth
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
         """The compiled observer, starting at rest at ``q0`` rad; returns it and ``q̇̂(0)``.

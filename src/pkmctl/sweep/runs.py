@@ -107,7 +107,7 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
 
     from pkmctl.loop import run_batch
     from pkmctl.registry import load_plugins
-    from pkmctl.scenario import scenario_from_dict, set_keys
+    from pkmctl.scenario import scenario_from_dict, scenario_with, set_keys
 
     watch_parent(parent_pid)
     load_plugins()  # a worker process knows the user's kinds as the client does
@@ -116,9 +116,11 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
     with _no_cyclic_gc():  # a chunk's objects are freed by reference counting; the collector only costs
         results: dict[int, object] = {}
         scenarios = {}
+        scenario = _base_scenario(base)
         for run_id, point in items:
             try:
-                scenarios[run_id] = scenario_from_dict(set_keys(base, point.items())[0])
+                scenarios[run_id] = (scenario_from_dict(set_keys(base, point.items())[0]) if scenario is None
+                                     else scenario_with(scenario, base, point.items()))
             except ScenarioError as err:
                 results[run_id] = err
         results.update(zip(scenarios, run_batch(list(scenarios.values())), strict=True))
@@ -134,6 +136,17 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
     if log_dir:
         append_rows(Path(log_dir) / f"rows-{os.getpid()}.jsonl", [_loggable(r) for r in rows])
     return rows
+
+
+def _base_scenario(base: dict):
+    """The sweep's base scenario, or None if it is invalid alone (a point may set the key that fixes
+    it: each point is then validated whole)."""
+    from pkmctl.scenario import scenario_from_dict
+
+    try:
+        return scenario_from_dict(base)
+    except ScenarioError:
+        return None
 
 
 @contextlib.contextmanager
