@@ -11,7 +11,7 @@ LLVM cannot remove. The loop of a Table 4 run executes thousands of them per sam
 Numba applies to every function compiled with ``parallel=True``: variables that SSA split only to
 merge them again are merged back (after the phi nodes are stripped), then copies are propagated
 and the dead ones removed (``numba.core.ir_utils.simplify``, twice, after the rewrites). Measured:
-the Table 4 loop goes from 1.45 µs to 1.05 µs per period, with bit-identical results (the
+the Table 4 loop goes from 1.49 µs to 1.06 µs per period, with bit-identical results (the
 simplifications remove copies and dead code; they reorder no arithmetic).
 
 ``parallel=True`` itself is not an option for these kernels: loading any function compiled with
