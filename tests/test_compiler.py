@@ -65,3 +65,31 @@ def test_the_passes_change_no_result():
         runs = [(f(a, x.copy(), y.copy(), out := np.zeros(4), 50), out) for f in (plain, fast)]
         assert runs[0][0] == runs[1][0]
         np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+@njit
+def _tail(a):
+    return a[1:]  # a view, made by a call the caller's IR does not see into
+
+
+def _write_through_a_view(a, i):
+    b = _tail(a)
+    b[i] = 5.0  # b is not read again: a dead-code removal that does not know b aliases a drops this
+    return 0
+
+
+def test_a_write_through_a_view_from_a_call_is_kept():
+    a = np.zeros(3)
+    kernel(cache=False)(_write_through_a_view)(a, 1)
+    np.testing.assert_array_equal(a, [0.0, 0.0, 5.0])
+
+
+def test_a_generator_compiles_as_with_numba():
+    def gen(x, c):
+        y = x
+        if c:
+            y = x + 1.0
+        for k in range(3):
+            yield y + k
+
+    assert list(kernel(cache=False)(gen)(1.0, True)) == list(njit(gen)(1.0, True)) == [2.0, 3.0, 4.0]

@@ -351,3 +351,14 @@ def test_the_residual_oscillation_is_linear_in_the_dwells_length():
     tracemalloc.stop()
     assert peak < 64 * t.size * 8  # a few copies of the signal; a (samples × samples) matrix is 25 GB here
     assert out["peak_to_peak"] == pytest.approx(0.6, rel=1e-2)  # a trend of 5000 units removed
+
+
+def test_a_nan_sample_makes_its_metric_nan_not_skipped():
+    t = np.arange(6) * DT
+    err = np.zeros((6, 2))
+    err[1, 0], err[3, 1] = np.nan, 0.002
+    peaks = M.error_peaks(err)
+    assert np.isnan(peaks["x"]).all() and peaks["z"] == pytest.approx([0.0, 2.0])
+    assert np.isnan(M.rms(err)["x"])
+    stops = M.stop_point_errors(t, err, np.array([[0.0, 0.375], [0.375, 1.0]]))
+    assert np.isnan(stops["x"][0]) and stops["x"][1] == 0.0 and stops["z"] == pytest.approx([0.0, 2.0])

@@ -186,7 +186,10 @@ def test_default_scenario_is_table4_dm():
     [("plant.payload", 0.5), ("controller.kind", "pd"), ("controller.K_p", 900.0)],
     [("plant.payload", 0.5), ("plant.payload", 0.6)],  # twice
     [("nosuch.key", 1)],
-], ids=["one key", "kind", "kind and a key it lacks", "out of range", "two sections", "twice", "no section"])
+    [("nosuch.key", 1), ("nosuch.key", 2)],
+    [("plant.payload", -1.0), ("controller.K_p", -1.0), ("simulation.nosuch", 1)],  # the first in order
+], ids=["one key", "kind", "kind and a key it lacks", "out of range", "two sections", "twice", "no section",
+        "no section twice", "three bad sections"])
 def test_a_sweep_point_validated_by_its_sections_is_the_whole_scenario_validated(items):
     from pkmctl.scenario import scenario_from_dict, scenario_with, set_keys
 

@@ -38,6 +38,7 @@ import contextlib
 import math
 import os
 import secrets
+import signal
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -630,7 +631,7 @@ def animate(runs, path: str | Path, *, magnify: float = DEFAULT_MAGNIFY, fps: fl
         try:
             # Ctrl-C is taken between frames: raised inside matplotlib's renderer, it came out as
             # "ValueError: Invalid affine transformation matrix"
-            with handled(lambda signum, frame: stop.append(signum)):
+            with handled(lambda signum, frame: stop.append(signum), (signal.SIGINT,)):
                 for done, rgba in enumerate(blitted_frames(fig, panels, first["t"][frames]), 1):
                     if stop:
                         raise KeyboardInterrupt

@@ -10,9 +10,10 @@ LLVM cannot remove. The loop of a Table 4 run executes thousands of them per sam
 :func:`kernel` compiles with Numba's own nopython pipeline plus the two IR simplifications that
 Numba applies to every function compiled with ``parallel=True``: variables that SSA split only to
 merge them again are merged back (after the phi nodes are stripped), then copies are propagated
-and the dead ones removed (``numba.core.ir_utils.simplify``, twice, after the rewrites). Measured:
+(twice, after the rewrites; without Numba's dead-code removal, which can drop a write into a view
+it does not recognise as one). Generators are compiled by Numba's pipeline unchanged. Measured:
 the Table 4 loop goes from 1.49 µs to 1.06 µs per period, with bit-identical results (the
-simplifications remove copies and dead code; they reorder no arithmetic).
+simplifications remove copies; they reorder no arithmetic).
 
 ``parallel=True`` itself is not an option for these kernels: loading any function compiled with
 it starts Numba's thread pool, which a single simulation, the simulated robot and the runtime
@@ -30,9 +31,17 @@ import inspect
 from numba import njit
 
 try:
+    from numba.core import postproc
     from numba.core.compiler import CompilerBase, DefaultPassBuilder
     from numba.core.compiler_machinery import FunctionPass, register_pass
-    from numba.core.ir_utils import build_definitions, simplify
+    from numba.core.ir_utils import (
+        apply_copy_propagate,
+        build_definitions,
+        copy_propagate,
+        get_name_var_table,
+        restore_copy_var_names,
+        simplify_CFG,
+    )
     from numba.core.typed_passes import NopythonRewrites, PreLowerStripPhis
 
     _MERGE = PreLowerStripPhis._simplify_conditionally_defined_variable
@@ -52,13 +61,17 @@ if CompilerBase is not None:
             FunctionPass.__init__(self)
 
         def run_pass(self, state):
+            if state.func_ir.generator_info is not None:  # generators keep Numba's own pipeline
+                return False
             _MERGE(PreLowerStripPhis(), state.func_ir)
-            state.func_ir._definitions = build_definitions(state.func_ir.blocks)
+            _refresh(state)
             return True
 
     @register_pass(mutates_CFG=True, analysis_only=False)
     class PropagateCopies(FunctionPass):
-        """Copy propagation and dead-code removal on the typed IR (twice, as ``parallel=True`` does)."""
+        """Copy propagation on the typed IR (twice, as ``parallel=True`` does), without its dead-code
+        removal: that one drops a write into an array it does not know to be a view (one returned by
+        a call, say) when the name is not read again."""
 
         _name = "pkmctl_propagate_copies"
 
@@ -66,10 +79,22 @@ if CompilerBase is not None:
             FunctionPass.__init__(self)
 
         def run_pass(self, state):
+            if state.func_ir.generator_info is not None:
+                return False
             for _ in range(2):
-                simplify(state.func_ir, state.typemap, state.calltypes, state.metadata)
-            state.func_ir._definitions = build_definitions(state.func_ir.blocks)
+                blocks = state.func_ir.blocks
+                copies, _ = copy_propagate(blocks, state.typemap)
+                saved = apply_copy_propagate(blocks, copies, get_name_var_table(blocks), state.typemap,
+                                             state.calltypes)
+                restore_copy_var_names(blocks, saved, state.typemap)
+                state.func_ir.blocks = simplify_CFG(state.func_ir.blocks)
+            _refresh(state)
             return True
+
+    def _refresh(state) -> None:
+        """The IR's definitions and variable lifetimes after a pass changed it."""
+        state.func_ir._definitions = build_definitions(state.func_ir.blocks)
+        postproc.PostProcessor(state.func_ir).run(emit_dels=False)
 
     class KernelCompiler(CompilerBase):
         """Numba's nopython pipeline with :class:`MergeConditionalVersions` and :class:`PropagateCopies`."""

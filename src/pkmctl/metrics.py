@@ -63,6 +63,8 @@ def _columns(a):
             lo, hi, peak = min(lo, v), max(hi, v), max(peak, abs(v))
             s += v * v
         out[0, j], out[1, j], out[2, j], out[3, j] = lo, hi, peak, math.sqrt(s / N)
+        if math.isnan(s):  # a NaN sample: NaN, as numpy's reductions give (min and max skip it)
+            out[0, j] = out[1, j] = out[2, j] = np.nan
     return out
 
 
@@ -145,8 +147,8 @@ def _stop_extremes(err, lo, hi):
         for k in range(lo[w], hi[w]):
             for i in range(m):
                 v = err[k, i]
-                if abs(v) > largest[stop, i]:
-                    largest[stop, i], extreme[stop, i] = abs(v), v
+                if abs(v) > largest[stop, i] or (math.isnan(v) and not math.isnan(extreme[stop, i])):
+                    largest[stop, i], extreme[stop, i] = np.inf if math.isnan(v) else abs(v), v
     return extreme, samples
 
 
@@ -228,7 +230,7 @@ def _dwell_oscillations(dev: np.ndarray, Ts: float, band: float) -> dict:
     ``±band`` about its final value (the mean of the dwell's last fifth).
     """
     V, pinv = _cubic_fit(dev.shape[1])
-    oscillation = np.empty_like(dev)
+    oscillation = np.empty(dev.shape)
     stats = _oscillations(np.ascontiguousarray(dev, dtype=float), V, pinv, band, oscillation)
     return {"peak_to_peak": stats[0], "rms": stats[1], "settling_time_s": stats[2] * Ts,
             "oscillation": oscillation}
@@ -251,6 +253,8 @@ def _oscillations(dev, V, pinv, band, oscillation):
             v = dev[r, k] - (V[k, 0] * c[0] + V[k, 1] * c[1] + V[k, 2] * c[2] + V[k, 3] * c[3])
             oscillation[r, k] = v
             lo, hi, s = min(lo, v), max(hi, v), s + v * v
+        if math.isnan(s):  # a NaN sample: NaN, not skipped by min and max
+            lo = hi = np.nan
         for k in range(tail, L):
             final += dev[r, k]
         final /= L - tail

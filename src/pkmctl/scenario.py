@@ -457,8 +457,9 @@ def scenario_with(scenario: Scenario, data: dict, items) -> Scenario:
         ``("section.key", value)`` pairs, by the rule of :func:`set_keys`.
     """
     items = list(items)
-    touched = {split_key(k)[0] for k, _ in items}
-    changed, _ = set_keys({sec: data.get(sec, {}) for sec in touched}, items)
+    named = {str(k).split(".")[0] for k, _ in items}  # set_keys checks the keys themselves
+    changed, _ = set_keys({sec: data.get(sec, {}) for sec in _SECTIONS if sec in named}, items)
+    touched = [sec for sec in _SECTIONS if sec in changed]  # validated in the whole scenario's order
     return dataclasses.replace(scenario, **{sec: _build_section(sec, changed[sec]) for sec in touched})
 
 

@@ -18,8 +18,8 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextmanager
-def handled(handler: Callable) -> Iterator[None]:
-    """:data:`STOP_SIGNALS` go to ``handler(signum, frame)`` for the block; the previous handlers after.
+def handled(handler: Callable, signals=STOP_SIGNALS) -> Iterator[None]:
+    """``signals`` go to ``handler(signum, frame)`` for the block; the previous handlers after.
 
     Python runs signal handlers in the main thread only: elsewhere nothing is installed and the
     block runs as it is.
@@ -28,11 +28,13 @@ def handled(handler: Callable) -> Iterator[None]:
     ----------
     handler : callable
         ``handler(signum, frame)``, as for :func:`signal.signal`.
+    signals : tuple of int
+        The signals (default :data:`STOP_SIGNALS`).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    previous = {s: signal.signal(s, handler) for s in signals}
     try:
         yield
     finally:

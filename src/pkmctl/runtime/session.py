@@ -289,6 +289,9 @@ class Session:
         HardwareError
             If the robot cannot be connected to or enabled (nothing moved).
         """
+        if threading.current_thread() is not threading.main_thread():
+            raise HardwareError("a session runs in the main thread: only there can Ctrl-C and SIGTERM "
+                                "stop the robot in a controlled way")
         robot = self.robot
         robot.configure()
         if robot.n_joints != self.n:
