@@ -228,8 +228,8 @@ def closed_loop_batch():
         return njit(BATCH_SIGNATURE, cache=True, parallel=True)(_closed_loop_batch)
 
 
-@njit(types.void(types.FunctionType(PLANT_DERIV), _V, _V, _V, types.float64, types.int64, _V, _V, _V, _V, _V),
-      cache=True)
+@kernel(types.void(types.FunctionType(PLANT_DERIV), _V, _V, _V, types.float64, types.int64,
+                   _V, _V, _V, _V, _V))
 def integrate_period(deriv, pp, x, tau, h, substeps, k1, k2, k3, k4, tmp):
     """``substeps`` steps of :func:`rk4_step` of ``h`` s with ``tau`` held; ``x`` in place.
 
