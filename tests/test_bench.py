@@ -33,6 +33,8 @@ def test_rt_bench_measures_every_period_of_the_experiment(tmp_path):
     assert 0 < report["kernel_compute"]["per_period_ns_median"] < 1e5
     table = (tmp_path / "rt_timing.md").read_text()
     assert f"| shm | SCHED_FIFO, sleep + spin | {periods} |" in table and table.strip() in res.stdout
+    assert report["floor"] and all(f["duration_s"] >= 0.5 for f in report["floor"])
+    assert "Machine floor" in table
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -11,8 +11,9 @@ reports, for the experiment's periods (:func:`~pkmctl.runtime.timing.timing_summ
 lateness p50/p99/p99.9/max, the compute time of the compiled period measured around the call, the I/O
 time, the missed deadlines (torque written after the robot's next sync) and overruns, the stale reads,
 and the robot's own wake-up lateness and missed syncs; beside them, the period's compute inside compiled
-code (:func:`pkmctl.bench.period_compute`) and the machine (CPUs, kernel, load average before and
-after).
+code (:func:`pkmctl.bench.period_compute`), the machine (CPUs, kernel, load average before and
+after) and its latency floor on each CPU used, measured first (:func:`machine_floor`: how often a
+loop that only reads the clock loses its CPU, which bounds what any pacing can achieve there).
 
 The benchmark measures timing, not safety: the supervisor's budgets of stale samples and missed
 deadlines and the robot's watchdog are widened (:data:`BENCH_SETS`, :data:`ROBOT_WATCHDOG`) so
@@ -225,7 +226,7 @@ def run(duration: float = 60.0, transports=TRANSPORTS, pacings=PACINGS, progress
               "motion": list(MOTION),
               "duration_s": float(duration), "cycles": cycles_for(duration), "machine_before": machine(),
               "safety_overrides": list(BENCH_SETS), "robot_watchdog_periods": ROBOT_WATCHDOG,
-              "targets": dict(TARGETS), "runs": []}
+              "targets": dict(TARGETS), "floor": machine_floor(duration, progress), "runs": []}
     for transport in transports:
         for pacing in pacings:
             if progress is not None:
@@ -234,6 +235,25 @@ def run(duration: float = 60.0, transports=TRANSPORTS, pacings=PACINGS, progress
     report["kernel_compute"] = period_compute()
     report["machine_after"] = machine()
     return report
+
+
+FLOOR_SECONDS = 10.0
+"""Longest measurement of the machine's latency floor per CPU, s."""
+
+
+def machine_floor(duration: float, progress=None) -> list[dict]:
+    """The latency floor (:func:`pkmctl.runtime.latency.spin_floor`) of the controller's and the
+    robot's CPUs, each measured alone for ``min(duration, FLOOR_SECONDS)`` s before the runs."""
+    from pkmctl.runtime.latency import spin_floor
+
+    seconds = min(duration, FLOOR_SECONDS)
+    out = []
+    for cpu in dict.fromkeys(_cpus()):
+        if progress is not None:
+            progress(f"the machine's latency floor{'' if cpu is None else f' on CPU {cpu}'}: {seconds:g} s of "
+                     "clock reads")
+        out.append(spin_floor(seconds, cpu))
+    return out
 
 
 def _us(value) -> str:
@@ -272,4 +292,17 @@ def markdown(report: dict) -> str:
             "reference at 5 G), controller and robot each on its own CPU.\n\n"
             + markdown_table(TABLE_HEADER, table_rows(report))
             + f"\nCompiled period (observer + controller + supervisor): {kernel:.2f} µs "
-            f"(target ≤ {TARGETS['compute_us']:g} µs).\n")
+            f"(target ≤ {TARGETS['compute_us']:g} µs).\n\n" + floor_text(report["floor"]))
+
+
+def floor_text(floor: list[dict]) -> str:
+    """The machine's latency floor as Markdown (one line per CPU measured)."""
+    lines = []
+    for f in floor:
+        g = f["gaps_over_us"]
+        where = "its CPU" if f["cpu"] is None else f"CPU {f['cpu']}"
+        lines.append(f"* {where}, {f['duration_s']:.0f} s: gaps ≥ 100 µs {g['100']['per_1e4_periods']:.1f} per 10⁴ "
+                     f"periods ({g['100']['count']}), ≥ 500 µs {g['500']['count']}, ≥ 1 ms "
+                     f"{g['1000']['count']}; longest {f['max_gap_us']:.0f} µs.")
+    return ("Machine floor: a compiled loop that only reads the clock, alone on an idle CPU, was interrupted "
+            "(`pkmctl.runtime.latency`):\n\n" + "\n".join(lines) + "\n")
