@@ -250,8 +250,8 @@ def machine_floor(duration: float, progress=None) -> list[dict]:
     out = []
     for cpu in dict.fromkeys(_cpus()):
         if progress is not None:
-            progress(f"the machine's latency floor{'' if cpu is None else f' on CPU {cpu}'}: {seconds:g} s of "
-                     "clock reads")
+            where = "" if cpu is None else f" on CPU {cpu}"
+            progress(f"the machine's latency floor{where}: {seconds:g} s of clock reads")
         out.append(spin_floor(seconds, cpu))
     return out
 
@@ -301,8 +301,8 @@ def floor_text(floor: list[dict]) -> str:
     for f in floor:
         g = f["gaps_over_us"]
         where = "its CPU" if f["cpu"] is None else f"CPU {f['cpu']}"
-        lines.append(f"* {where}, {f['duration_s']:.0f} s: gaps ≥ 100 µs {g['100']['per_1e4_periods']:.1f} per 10⁴ "
-                     f"periods ({g['100']['count']}), ≥ 500 µs {g['500']['count']}, ≥ 1 ms "
+        lines.append(f"* {where}, {f['duration_s']:.0f} s: gaps ≥ 100 µs {g['100']['per_1e4_periods']:.1f} "
+                     f"per 10⁴ periods ({g['100']['count']}), ≥ 500 µs {g['500']['count']}, ≥ 1 ms "
                      f"{g['1000']['count']}; longest {f['max_gap_us']:.0f} µs.")
     return ("Machine floor: a compiled loop that only reads the clock, alone on an idle CPU, was interrupted "
             "(`pkmctl.runtime.latency`):\n\n" + "\n".join(lines) + "\n")
