@@ -674,7 +674,7 @@ def _task_positions(robot, q: np.ndarray) -> np.ndarray:
     from pkmctl.robots import model
 
     X = np.empty((q.shape[0], len(robot.axes)))
-    status = model.dgm_batch(robot.packed(), np.ascontiguousarray(q), X)
+    status = model.dgm_batch(robot.packed(), q, X)
     bad = np.flatnonzero(status)
     if bad.size:
         raise KinematicsError(f"configuration q = {tuple(np.round(q[bad[0]], 6))} rad "
@@ -709,6 +709,17 @@ def task_positions(robot, q: np.ndarray) -> np.ndarray:
     return _task_positions(robot, q)
 
 
+@kernel
+def _column_block(a, lo, hi):
+    """Columns ``lo:hi`` of the 2-D ``a`` as a new C-contiguous array (numpy's strided copy of a few
+    columns costs five times as much)."""
+    out = np.empty((a.shape[0], hi - lo))
+    for k in range(a.shape[0]):
+        for j in range(lo, hi):
+            out[k, j - lo] = a[k, j]
+    return out
+
+
 def assemble_run(prepared: PreparedRun, logs: dict[str, np.ndarray]):
     """Turn raw logs into a :class:`~pkmctl.run.Run` with task-space signals and metadata."""
     from pkmctl.run import Run
@@ -720,20 +731,21 @@ def assemble_run(prepared: PreparedRun, logs: dict[str, np.ndarray]):
             else v for k, v in logs.items()}
     n = robot.n_joints
     x = logs["x"]
-    q, qdot = x[:, :n], x[:, n:2 * n]
+    q, qdot = _column_block(x, 0, n), _column_block(x, n, 2 * n)
     X_measured = _task_positions(robot, logs["q_m"])
     X_true = _task_positions(robot, q)
     signals = {
         "t": ref.t, "X_d": ref.X, "Xdot_d": ref.Xd, "Xddot_d": ref.Xdd,
         "q_d": ref.q, "qdot_d": ref.qd, "qddot_d": ref.qdd,
-        "x": x, "q": q.copy(), "qdot": qdot.copy(), "q_m": logs["q_m"], "qdot_hat": logs["qdot_hat"],
-        "tau_cmd": logs["tau_all"][:, :n].copy(), "tau": logs["tau_all"][:, n:].copy(),
+        "x": x, "q": q, "qdot": qdot, "q_m": logs["q_m"], "qdot_hat": logs["qdot_hat"],
+        "tau_cmd": _column_block(logs["tau_all"], 0, n), "tau": _column_block(logs["tau_all"], n, 2 * n),
         "controller_state": logs["controller_state"], "observer_state": logs["observer_state"],
         "supervisor_mode": logs["supervisor_mode"], "X_measured": X_measured, "X_true": X_true,
         "e_X_measured": ref.X - X_measured, "e_X_true": ref.X - X_true,
     }
     if x.shape[1] >= 4 * n:  # a flexible plant: the motor side after the arm side
-        signals["theta_m"], signals["theta_m_dot"] = x[:, 2 * n:3 * n].copy(), x[:, 3 * n:4 * n].copy()
+        signals["theta_m"] = _column_block(x, 2 * n, 3 * n)
+        signals["theta_m_dot"] = _column_block(x, 3 * n, 4 * n)
     signals.update(aux_signals(prepared, logs))  # auxiliary channels; a bending plant's motor side
     meta = run_meta(prepared, ref)
     meta["vibration"] = prepared.vibration.name

@@ -44,10 +44,8 @@ MOTOR_BAND_MRAD = 0.1
 
 def window_slices(t: np.ndarray, windows: np.ndarray) -> list[slice]:
     """Index ranges of the samples with ``a ≤ t < b`` for each window ``(a, b)`` (``t`` sorted)."""
-    windows = np.asarray(windows, dtype=float).reshape(-1, 2)
-    lo = np.searchsorted(t, windows[:, 0], side="left")
-    hi = np.searchsorted(t, windows[:, 1], side="left")
-    return [slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True)]
+    lo, hi = _window_bounds(t, windows)
+    return [slice(int(a), int(b)) for a, b in zip(lo.tolist(), hi.tolist(), strict=True)]
 
 
 @kernel
@@ -125,10 +123,18 @@ def stop_point_errors(t: np.ndarray, err: np.ndarray, windows: np.ndarray, axes=
     dict
         Per axis ``[first stop, second stop]`` in mm; None for a stop with no sample in its windows.
     """
+    return _stop_point_errors(err, _window_bounds(t, windows), axes)
+
+
+def _window_bounds(t: np.ndarray, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)``: the first sample index of each window ``(a, b)`` with ``t ≥ a``, and with ``t ≥ b``."""
     windows = np.asarray(windows, dtype=float).reshape(-1, 2)
-    lo = np.searchsorted(t, windows[:, 0], side="left")
-    hi = np.searchsorted(t, windows[:, 1], side="left")
-    extreme, samples = _stop_extremes(np.asarray(err, dtype=float), lo, hi)
+    return np.searchsorted(t, windows[:, 0], side="left"), np.searchsorted(t, windows[:, 1], side="left")
+
+
+def _stop_point_errors(err: np.ndarray, bounds: tuple[np.ndarray, np.ndarray], axes) -> dict[str, list]:
+    """:func:`stop_point_errors` on the windows' sample bounds (:func:`_window_bounds`)."""
+    extreme, samples = _stop_extremes(np.asarray(err, dtype=float), *bounds)
     return {ax: [float(1e3 * extreme[stop, i]) if samples[stop] else None for stop in (0, 1)]
             for i, ax in enumerate(axes)}
 
@@ -292,12 +298,12 @@ def residual_oscillation(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, ban
     return _with_frequency(out, worst, Ts)
 
 
-def _residual(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, band: float):
+def _residual(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, band: float, slices=None):
     """:func:`residual_oscillation` but its ``dominant_hz``; with the worst dwell's oscillation (or
     None) and the period, for :func:`_with_frequency` (the spectrum is the costly part: a run computes
-    it for its worst motor only)."""
+    it for its worst motor only). ``slices``: the dwells' :func:`window_slices`, if known."""
     by_length: dict[int, list] = {}
-    for s in window_slices(t, dwells):
+    for s in window_slices(t, dwells) if slices is None else slices:
         if s.stop - s.start >= 8:
             by_length.setdefault(s.stop - s.start, []).append(dev[s])
     if not by_length:
@@ -341,12 +347,13 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.
     """
     t = signals["t"]
     out = {}
+    stops = _window_bounds(t, windows)
     for label in ("measured", "true"):
         if f"e_X_{label}" not in signals:  # a robot's log has no ground truth
             continue
         e = signals[f"e_X_{label}"]
         out[label] = {"error_peaks_mm": error_peaks(e, axes),
-                      "stop_point_errors_mm": stop_point_errors(t, e, windows, axes),
+                      "stop_point_errors_mm": _stop_point_errors(e, stops, axes),
                       "rms_mm": rms(e, axes)}
     out["peak_abs_torque_Nm"] = columns(signals["tau"])[2].tolist()
     tau = signals["tau"]
@@ -358,12 +365,13 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.
         out["velocity_estimation"] = velocity_estimation(signals["qdot"], signals["qdot_hat"])
     if dwells is not None:
         motor = 1e3 * (signals["q_m"] - signals["q_d"])
-        motors = [_residual(t, motor[:, j], dwells, MOTOR_BAND_MRAD) for j in range(motor.shape[1])]
+        slices = window_slices(t, dwells)
+        motors = [_residual(t, motor[:, j], dwells, MOTOR_BAND_MRAD, slices) for j in range(motor.shape[1])]
         out["residual_oscillation"] = {
             "cause": "structural vibration" if flexible else "closed-loop ringing",
             "motor_mrad": _with_frequency(*max(motors, key=lambda m: m[0]["peak_to_peak"] or 0.0)),
         }
         if "e_X_true" in signals:
-            out["residual_oscillation"][f"platform_{axes[0]}_mm"] = residual_oscillation(
-                t, -1e3 * signals["e_X_true"][:, 0], dwells, PLATFORM_BAND_MM)
+            out["residual_oscillation"][f"platform_{axes[0]}_mm"] = _with_frequency(*_residual(
+                t, -1e3 * signals["e_X_true"][:, 0], dwells, PLATFORM_BAND_MM, slices))
     return out

@@ -350,11 +350,7 @@ class Scenario:
         """Nested plain-data form (the inverse of :func:`scenario_from_dict`)."""
         out: dict = {"name": self.name}
         for sec in _SECTIONS:
-            obj = getattr(self, sec)
-            d = {k: _plain(v) for k, name in _keys_of(type(obj)) if (v := getattr(obj, name)) is not None}
-            if sec in _REGISTRIES:
-                d = {"kind": obj.kind, **d}
-            out[sec] = d
+            out[sec] = {k: _fresh(v) for k, v in _section_dict(getattr(self, sec), sec).items()}
         return out
 
     def to_toml(self) -> str:
@@ -400,6 +396,24 @@ def _keys_of(cls) -> tuple[tuple[str, str], ...]:
 
 def _plain(v):
     return [_plain(x) for x in v] if isinstance(v, tuple) else v
+
+
+def _fresh(v):
+    """``v`` with its lists copied (a plain value of :func:`_plain`)."""
+    return [_fresh(x) for x in v] if isinstance(v, list) else v
+
+
+def _section_dict(obj, sec: str) -> dict:
+    """The plain form of section ``obj`` (its ``kind`` first if it has several), built once per section
+    object (a frozen dataclass: its keys never change) — sweep points share their unchanged sections.
+    Callers copy its lists (:func:`_fresh`)."""
+    cached = obj.__dict__.get("_plain_form")
+    if cached is None:
+        cached = {k: _plain(v) for k, name in _keys_of(type(obj)) if (v := getattr(obj, name)) is not None}
+        if sec in _REGISTRIES:
+            cached = {"kind": obj.kind, **cached}
+        object.__setattr__(obj, "_plain_form", cached)
+    return cached
 
 
 def _toml_value(v) -> str:

@@ -201,8 +201,13 @@ def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):
 
 @kernel
 def dgm_batch(p, Q, X):
-    """DGM of every row of ``Q`` into ``X``; returns the row statuses."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        status[k] = dgm(p, Q[k], X[k])
-    return status
+    """DGM of every row of ``Q`` into ``X``; returns the row statuses (the robot's own batch, chosen
+    once: a choice per row costs a third of the DGM)."""
+    c = int(p[0])
+    if c == par2.CODE:
+        return par2.dgm_batch(p, Q, X)
+    if c == five_bar.CODE:
+        return five_bar.dgm_batch(p, Q, X)
+    if c == delta.CODE:
+        return delta.dgm_batch(p, Q, X)
+    return np.full(Q.shape[0], UNKNOWN_ROBOT, dtype=np.int64)
