@@ -182,3 +182,36 @@ def test_the_command_exits_0_or_2_with_one_line_and_no_traceback(tmp_path, case)
     else:
         assert res.returncode == 2 and len(lines) == 1 and lines[0].startswith("pkmctl: error:"), res.stderr
         assert not out.exists()
+
+
+def test_a_value_checked_before_is_normalised_and_refused_as_the_first_time():
+    from pkmctl.scenario import load_scenario
+
+    base = load_scenario("table4_dm")
+    for _ in range(2):  # the second time every value comes from the checked values
+        zero = base.set("plant.payload", 0.0).plant.payload
+        negative_zero = base.set("plant.payload", -0.0).plant.payload
+        assert (math.copysign(1.0, zero), math.copysign(1.0, negative_zero)) == (1.0, -1.0)
+        as_int = base.set("plant.payload", 1).plant.payload
+        assert type(as_int) is float and as_int == 1.0
+        offsets = base.set("plant.torque_offset", [-0.0, 2]).plant.torque_offset
+        assert [math.copysign(1.0, v) for v in offsets] == [-1.0, 1.0] and type(offsets) is tuple
+        with pytest.raises(ScenarioError, match="plant.payload must be ≥ 0"):
+            base.set("plant.payload", -1.0)
+        with pytest.raises(ScenarioError, match="plant.payload"):
+            base.set("plant.payload", True)
+
+
+def test_a_value_derived_from_a_section_is_built_once_per_section_object():
+    from pkmctl.loop import nominal_robot
+    from pkmctl.scenario import load_scenario
+
+    base = load_scenario("table4_dm")
+    point = base.set("plant.payload", 0.5)
+    assert nominal_robot(point) is nominal_robot(base)  # the robot section is shared
+    other = base.set("robot.M_tp", 0.6)
+    assert nominal_robot(other) is not nominal_robot(base)
+    assert nominal_robot(other).dynamics.M_tp == 0.6 and nominal_robot(base).dynamics.M_tp == 0.5
+    d = base.to_dict()
+    d["controller"]["theta0"].append(9.0)
+    assert base.to_dict() != d  # to_dict's lists are the caller's own

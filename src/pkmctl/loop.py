@@ -48,6 +48,7 @@ from pkmctl.kernels import (
 from pkmctl.period import control_period_aux
 from pkmctl.plant.auxiliary import NO_AUX, AuxPacked, read_aux
 from pkmctl.plant.sensors import read_angle, start_encoder
+from pkmctl.schema import derived
 from pkmctl.supervisor import STOPPED as SUPERVISOR_STOPPED
 
 OK, NON_FINITE, INVALID_CONFIGURATION, STOPPED = 0, 1, 2, 3
@@ -355,9 +356,15 @@ reference (task and joint space), the loop's logs (plant state ≤ 4n, observer 
 controller state ≤ n + 2), the Run's task-space signals and the metrics' temporaries."""
 
 
+def nominal_robot(scenario):
+    """``scenario.robot.robot()``, built once per robot section (the robot is immutable: a sweep's
+    points share it)."""
+    return derived(scenario.robot, "_robot", scenario.robot.robot)
+
+
 def estimate_memory(scenario) -> tuple[float, float]:
     """``(periods, bytes)`` a simulation of ``scenario`` allocates, estimated from its size alone."""
-    robot = scenario.robot.robot()
+    robot = nominal_robot(scenario)
     periods = scenario.trajectory.total_time / scenario.simulation.Ts
     a, b, c = _FLOATS_PER_PERIOD
     per_period = 8 * (a + b * len(robot.axes) + c * robot.n_joints)
@@ -526,7 +533,7 @@ def prepare(scenario) -> PreparedRun:
 
     check_memory(scenario)
     Ts = scenario.simulation.Ts
-    truth = scenario.robot.robot()
+    truth = nominal_robot(scenario)
     robot = model_robot(scenario.model, truth)
     reference = sample_reference(scenario.trajectory, truth, Ts)
     truth = truth.with_payload(scenario.plant.payload)

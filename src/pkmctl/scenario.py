@@ -44,7 +44,7 @@ from pkmctl.control import CONTROLLERS
 from pkmctl.errors import ScenarioError
 from pkmctl.observers import OBSERVERS
 from pkmctl.robots import ROBOTS
-from pkmctl.schema import fields_by_key, from_mapping, key_of, param, reference_rows, validate
+from pkmctl.schema import derived, fields_by_key, from_mapping, key_of, param, reference_rows, validate
 from pkmctl.supervisor import SafetyConfig
 from pkmctl.trajectory import TRAJECTORIES
 from pkmctl.vibration import VIBRATION
@@ -407,13 +407,11 @@ def _section_dict(obj, sec: str) -> dict:
     """The plain form of section ``obj`` (its ``kind`` first if it has several), built once per section
     object (a frozen dataclass: its keys never change) — sweep points share their unchanged sections.
     Callers copy its lists (:func:`_fresh`)."""
-    cached = obj.__dict__.get("_plain_form")
-    if cached is None:
-        cached = {k: _plain(v) for k, name in _keys_of(type(obj)) if (v := getattr(obj, name)) is not None}
-        if sec in _REGISTRIES:
-            cached = {"kind": obj.kind, **cached}
-        object.__setattr__(obj, "_plain_form", cached)
-    return cached
+    def build():
+        plain = {k: _plain(v) for k, name in _keys_of(type(obj)) if (v := getattr(obj, name)) is not None}
+        return {"kind": obj.kind, **plain} if sec in _REGISTRIES else plain
+
+    return derived(obj, "_plain_form", build)
 
 
 def _toml_value(v) -> str:
@@ -485,12 +483,13 @@ _sections: dict = {}
 
 
 def _frozen(value):
-    """A hashable image of plain data telling apart values Python calls equal (``1``, ``1.0``, ``True``)."""
+    """A hashable image of plain data telling apart values Python calls equal (``1``, ``1.0``, ``True``;
+    ``0.0`` and ``-0.0``, by a float's exact ``repr``)."""
     if isinstance(value, dict):
         return ("dict", tuple((k, _frozen(v)) for k, v in value.items()))
     if isinstance(value, list | tuple):
         return (type(value).__name__, tuple(_frozen(v) for v in value))
-    return (type(value).__name__, value)
+    return (type(value).__name__, repr(value) if isinstance(value, float) else value)
 
 
 def _section(cls, body: dict, sec: str):

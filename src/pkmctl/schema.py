@@ -179,9 +179,59 @@ def validate(obj, section: str | None = None) -> None:
     cls = type(obj)
     section = section or getattr(cls, "section", cls.__name__)
     hints = _hints(cls)
-    for f in dataclasses.fields(cls):
-        value = check_value(f"{section}.{key_of(f)}", hints[f.name], getattr(obj, f.name), f.metadata)
+    for f in _fields(cls):
+        raw = getattr(obj, f.name)
+        memo = _memo_key(cls, f.name, raw)
+        value = _CHECKED.get(memo, _UNCHECKED) if memo is not None else _UNCHECKED
+        if value is _UNCHECKED:
+            value = check_value(f"{section}.{key_of(f)}", hints[f.name], raw, f.metadata)
+            if memo is not None:
+                if len(_CHECKED) >= _CHECKED_MAX:
+                    _CHECKED.clear()
+                _CHECKED[memo] = value
         object.__setattr__(obj, f.name, value)
+
+
+_CHECKED: dict = {}
+"""``(class, field, type, value) → checked value`` of the values :func:`validate` accepted: a value
+is checked once per field (a sweep's points repeat every key but the ones they change; checking
+them all again cost two thirds of building a point's scenario). :func:`check_value` is a function
+of the field's hint, metadata and value alone; refusals are not kept."""
+_CHECKED_MAX = 1 << 16
+_UNCHECKED = object()
+
+
+def _memo_key(cls, name: str, value):
+    """The key of ``value`` in :data:`_CHECKED`, or None for a value not kept there (not plain data).
+    The key holds the value's ``repr``: unlike ``==`` it tells ``0.0`` from ``-0.0``, and a float's
+    ``repr`` is exact."""
+    return (cls, name, type(value), repr(value)) if _plain_data(value) else None
+
+
+_PLAIN_TYPES = frozenset({bool, int, float, str, type(None)})
+
+
+def _plain_data(value) -> bool:
+    """Whether ``value`` is a bool, int, float, str or None, or a list or tuple of those (exact types)."""
+    t = type(value)
+    return t in _PLAIN_TYPES or (t in (list, tuple) and all(_plain_data(v) for v in value))
+
+
+def derived(section, name: str, build):
+    """``build()``, kept on the frozen ``section`` under ``name`` and returned from there afterwards: a
+    value derived from a section's keys alone (which never change) is built once per section object,
+    and a sweep's points share their unchanged sections. What ``build`` returns is shared: it must be
+    immutable, or copied by the caller before any change."""
+    value = section.__dict__.get(name)
+    if value is None:
+        value = build()
+        object.__setattr__(section, name, value)
+    return value
+
+
+@functools.cache
+def _fields(cls) -> tuple:
+    return dataclasses.fields(cls)
 
 
 def from_mapping(cls, mapping: dict, section: str):
