@@ -400,3 +400,20 @@ def test_a_tls_cluster_on_loopback_runs_the_sweep_and_refuses_a_client_without_c
         assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
         assert "tls" in refused.stderr.lower() and time.monotonic() - start < 60
         assert not (tmp_path / "n").exists()
+
+
+def test_chunks_balance_the_workers_and_fit_the_memory_limit():
+    from pkmctl.loop import estimate_memory
+    from pkmctl.scenario import load_scenario
+    from pkmctl.sweep.executors import LocalExecutor
+
+    base = load_scenario("table4_dm")
+    two = LocalExecutor(2)
+    assert sweep.chunk_length(2000, two, base) == two.max_chunk  # many runs: the largest chunks
+    assert sweep.chunk_length(40, two, base) == 5  # few: four chunks per worker
+    assert sweep.chunk_length(0, two, base) == 1
+    _, run_bytes = estimate_memory(base)
+    tight = base.set("simulation.memory_limit_mb", 2 * 3 * run_bytes / 2**20)  # three runs per worker
+    assert sweep.chunk_length(2000, two, tight) == 3
+    huge = base.set("simulation.memory_limit_mb", run_bytes / 2**20 / 10)
+    assert sweep.chunk_length(2000, two, huge) == 1  # a run alone, whatever its size

@@ -132,7 +132,7 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
             signals.mkdir(exist_ok=True)
         done = done_ids(logs, points)
         todo = [(i, p) for i, p in enumerate(points) if i not in done]
-        size = chunk_size or max(1, min(ex.max_chunk, math.ceil(len(todo) / (4 * ex.workers)) if todo else 1))
+        size = chunk_size or chunk_length(len(todo), ex, base_scenario)
         finished = len(done)
         if progress:
             progress(finished, len(points))
@@ -151,6 +151,27 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
     files = consolidate(frame, spec, base, out)
     failed = int((frame["status"] != "ok").sum())
     return SweepResult(len(points), len(todo), len(points) - len(todo), failed, out, files, notes)
+
+
+def chunk_length(todo: int, ex, base_scenario) -> int:
+    """Runs per chunk: at most ``ex.max_chunk``, about four chunks per worker (so that the workers end
+    together), and no more than ``simulation.memory_limit_mb`` allows each worker's chunk, the base
+    scenario's size (:func:`pkmctl.loop.estimate_memory`) standing for every run's.
+
+    Parameters
+    ----------
+    todo : int
+        Runs left to do.
+    ex : LocalExecutor or DaskExecutor
+        Where the chunks run (``workers``, ``max_chunk``).
+    base_scenario : Scenario
+        The sweep's base scenario.
+    """
+    from pkmctl.loop import estimate_memory
+
+    _, run_bytes = estimate_memory(base_scenario)
+    by_memory = int(base_scenario.simulation.memory_limit_mb * 2**20 / (ex.workers * max(run_bytes, 1.0)))
+    return max(1, min(ex.max_chunk, math.ceil(todo / (4 * ex.workers)) if todo else 1, by_memory))
 
 
 def _save_returned(rows: list[dict], signals: Path | None) -> None:

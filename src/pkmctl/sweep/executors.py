@@ -32,7 +32,7 @@ class LocalExecutor:
     def __init__(self, workers: int = 1):
         self.workers = max(1, int(workers))
         self.writes_logs = True
-        self.max_chunk = 16
+        self.max_chunk = 64  # measured: a chunk costs 0.7 ms besides its runs (3 ms each for Table 4)
 
     def map_chunks(self, base: dict, chunks: list, log_dir: str | None,
                    signals_dir: str | None) -> Iterator[list[dict]]:
