@@ -9,6 +9,7 @@ metrics — and that the cost of the metrics grows linearly with the run's lengt
 """
 
 import json
+import math
 import time
 
 import numpy as np
@@ -362,3 +363,17 @@ def test_a_nan_sample_makes_its_metric_nan_not_skipped():
     assert np.isnan(M.rms(err)["x"])
     stops = M.stop_point_errors(t, err, np.array([[0.0, 0.375], [0.375, 1.0]]))
     assert np.isnan(stops["x"][0]) and stops["x"][1] == 0.0 and stops["z"] == pytest.approx([0.0, 2.0])
+
+
+def test_the_torque_peak_and_roughness_are_numpys_in_one_pass():
+    from pkmctl.metrics import _torque_columns
+
+    tau = np.random.default_rng(3).normal(0, 50, (500, 2))
+    peak, rough = _torque_columns(tau)
+    np.testing.assert_array_equal(peak, np.max(np.abs(tau), axis=0))
+    np.testing.assert_allclose(rough, np.sqrt(np.mean(np.diff(tau, axis=0) ** 2, axis=0)), rtol=1e-14)
+    tau[100, 1] = np.nan
+    peak, rough = _torque_columns(tau)
+    assert math.isfinite(peak[0]) and math.isfinite(rough[0]) and math.isnan(peak[1]) and math.isnan(rough[1])
+    one = _torque_columns(np.array([[-3.0, 2.0]]))
+    assert one[0].tolist() == [3.0, 2.0] and np.isnan(one[1]).all()

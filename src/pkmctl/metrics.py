@@ -67,6 +67,26 @@ def _columns(a):
 
 
 @kernel
+def _torque_columns(a):
+    """Per column of ``a`` (N ≥ 1 rows): ``max |·|`` and the RMS of the differences of consecutive
+    rows (as :func:`_columns` of ``np.diff(a, axis=0)``: the same operations in the same order)."""
+    N, m = a.shape
+    peak, rough = np.empty(m), np.zeros(m)
+    for j in range(m):
+        p, s, nan = abs(a[0, j]), 0.0, False
+        for k in range(N):
+            v = a[k, j]
+            p = max(p, abs(v))
+            nan = nan or math.isnan(v)
+        for k in range(N - 1):
+            d = a[k + 1, j] - a[k, j]
+            s += d * d
+        peak[j] = np.nan if nan else p  # a NaN sample: NaN, as :func:`_columns` gives
+        rough[j] = math.sqrt(s / (N - 1)) if N > 1 else np.nan
+    return peak, rough
+
+
+@kernel
 def _fraction_above(a, limit):
     """Per column of ``a``, the fraction of the rows with ``|a| > limit`` (per column)."""
     N, m = a.shape
@@ -102,7 +122,10 @@ def columns(a: np.ndarray) -> np.ndarray:
 
 def error_peaks(err: np.ndarray, axes=AXES) -> dict[str, list[float]]:
     """``[min, max]`` of each column of ``err`` (m), returned in mm."""
-    c = columns(err)
+    return _peaks_of(columns(err), axes)
+
+
+def _peaks_of(c: np.ndarray, axes) -> dict[str, list[float]]:
     return {ax: [float(1e3 * c[0, i]), float(1e3 * c[1, i])] for i, ax in enumerate(axes)}
 
 
@@ -160,7 +183,10 @@ def _stop_extremes(err, lo, hi):
 
 def rms(err: np.ndarray, axes=AXES) -> dict[str, float]:
     """RMS of each axis of ``err`` (m), in mm."""
-    c = columns(err)
+    return _rms_of(columns(err), axes)
+
+
+def _rms_of(c: np.ndarray, axes) -> dict[str, float]:
     return {ax: float(1e3 * c[3, i]) for i, ax in enumerate(axes)}
 
 
@@ -352,13 +378,14 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.
         if f"e_X_{label}" not in signals:  # a robot's log has no ground truth
             continue
         e = signals[f"e_X_{label}"]
-        out[label] = {"error_peaks_mm": error_peaks(e, axes),
+        c = columns(e)
+        out[label] = {"error_peaks_mm": _peaks_of(c, axes),
                       "stop_point_errors_mm": _stop_point_errors(e, stops, axes),
-                      "rms_mm": rms(e, axes)}
-    out["peak_abs_torque_Nm"] = columns(signals["tau"])[2].tolist()
+                      "rms_mm": _rms_of(c, axes)}
     tau = signals["tau"]
-    out["torque_roughness_Nm"] = (columns(np.diff(tau, axis=0))[3].tolist() if tau.shape[0] > 1
-                                  else [None] * tau.shape[1])
+    peak, rough = _torque_columns(np.asarray(tau, dtype=float).reshape(tau.shape[0], -1))
+    out["peak_abs_torque_Nm"] = peak.tolist()
+    out["torque_roughness_Nm"] = rough.tolist() if tau.shape[0] > 1 else [None] * tau.shape[1]
     if tau_max is not None:
         out["saturation"] = saturation(signals["tau_cmd"], tau_max)
     if "qdot" in signals:
