@@ -58,3 +58,14 @@ def test_the_steady_rate_leaves_out_the_start_up_and_the_outputs():
     assert res["steady_periods_per_s"] == pytest.approx(16 * PERIODS_PER_RUN / 0.1)
     assert res["start_up_s"] == pytest.approx(2.0) and res["outputs_s"] == pytest.approx(1.0)
     assert steady_rate(marks[:3], 0.0, 3.0, workers=2) == {}  # too few chunks to say
+
+
+def test_the_batch_ratios_divide_by_the_lower_loop_cost(tmp_path):
+    res = subprocess.run([*CLI, "bench", "--json", "--no-compile", "--repeats", "3", "--batch-runs", "32",
+                          "--modes", "serial"], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    both = (report["per_period_us_median"], report["per_period_us_after_batches"])
+    assert report["loop_cost_us"] == min(both) and 0 < min(both) < 100
+    (batch,) = report["batch"]
+    assert batch["mode"] == "serial" and batch["runs"] == 32 and batch["periods_per_s"] > 0

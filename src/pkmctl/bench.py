@@ -205,6 +205,20 @@ def run(repeats: int = 15, compile_check: bool = True) -> dict:
     return out
 
 
+def loop_cost_us(repeats: int = 15) -> float:
+    """Median cost of the Table 4 closed loop, µs per period, over ``repeats`` runs (measured again
+    after the batches: a disturbance of a few tens of ms during the first measurement, which takes
+    about 40 ms, would otherwise skew every ratio against it)."""
+    prepared = prepare(load_scenario("table4_dm"))
+    run_compiled(prepared)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_compiled(prepared)
+        times.append(time.perf_counter() - t0)
+    return 1e6 * float(np.median(times)) / prepared.periods
+
+
 @kernel
 def _periods(k0, steps, qm_log, rows, rp, op, ostate, vhat, cp, cstate, sp, sst, X, tau_prev, tau_cmd,
              tau_out):

@@ -78,6 +78,10 @@ def bench(
                 continue
         with console.status(f"batch throughput: {batch_runs} Table 4 runs, {mode}"):
             res["batch"].append(benchmarks.batch_throughput(batch_runs, mode))
+    res["loop_cost_us"] = res["per_period_us_median"]
+    if res["batch"]:  # the ratios' loop cost: the lower median, before or after the batches
+        res["per_period_us_after_batches"] = benchmarks.loop_cost_us(repeats)
+        res["loop_cost_us"] = min(res["per_period_us_median"], res["per_period_us_after_batches"])
     if json_:
         print(json.dumps(res, indent=2))
         return
@@ -93,6 +97,9 @@ def _print_loop(res: dict) -> None:
     if "cold_cache_s" in res:
         say(f"compile: {res['cold_cache_s']:.1f} s cold cache, {res['warm_cache_s']:.2f} s warm cache "
             "(fresh process, import + one simulation)")
+    if "per_period_us_after_batches" in res:
+        say(f"closed loop after the batches: {res['per_period_us_after_batches']:.2f} µs per period; the "
+            f"ratios below divide by the lower median, {res['loop_cost_us']:.2f} µs")
     for b in res["batch"]:
         if "skipped" in b:
             say(f"batch {b['mode']}: skipped ({b['skipped']})")
@@ -100,7 +107,7 @@ def _print_loop(res: dict) -> None:
         say(f"batch {b['mode']}: {b['runs']} Table 4 runs in {b['seconds']:.1f} s = "
             f"{b['periods_per_s'] / 1e3:.0f} k periods/s, peak RSS {b['peak_rss_MiB']:.0f} MiB")
         if "steady_periods_per_s" in b:
-            limit = b["cores_used"] / (1e-6 * res["per_period_us_median"])
+            limit = b["cores_used"] / (1e-6 * res["loop_cost_us"])
             say(f"  once running: {b['steady_periods_per_s'] / 1e3:.0f} k periods/s = "
                 f"{b['steady_periods_per_s'] / limit:.2f} of {b['cores_used']} core(s) / loop cost; "
                 f"start-up {b['start_up_s']:.1f} s, outputs {b['outputs_s']:.1f} s")
