@@ -263,15 +263,17 @@ def _dwell_oscillations(dev: np.ndarray, Ts: float, band: float) -> dict:
     """
     V, pinv = _cubic_fit(dev.shape[1])
     oscillation = np.empty(dev.shape)
-    stats = _oscillations(np.ascontiguousarray(dev, dtype=float), V, pinv, band, oscillation)
+    stats = _oscillations(np.ascontiguousarray(dev, dtype=float), V, pinv, np.full(dev.shape[0], float(band)),
+                          oscillation)
     return {"peak_to_peak": stats[0], "rms": stats[1], "settling_time_s": stats[2] * Ts,
             "oscillation": oscillation}
 
 
 @kernel
 def _oscillations(dev, V, pinv, band, oscillation):
-    """Kernel of :func:`_dwell_oscillations`: rows ``[peak-to-peak, RMS, settling periods]`` per dwell;
-    the oscillation (``dev`` less its least-squares cubic ``V (V⁺ dev)``) into ``oscillation``."""
+    """Kernel of :func:`_dwell_oscillations`: rows ``[peak-to-peak, RMS, settling periods]`` per dwell
+    (a row of ``dev``, settling into ``±band[row]``); the oscillation (``dev`` less its least-squares
+    cubic ``V (V⁺ dev)``) into ``oscillation``."""
     rows, L = dev.shape
     out = np.zeros((3, rows))
     tail = int(0.8 * L)
@@ -292,7 +294,7 @@ def _oscillations(dev, V, pinv, band, oscillation):
         final /= L - tail
         last = -1
         for k in range(L - 1, -1, -1):
-            if abs(dev[r, k] - final) > band:
+            if abs(dev[r, k] - final) > band[r]:
                 last = k
                 break
         out[0, r], out[1, r], out[2, r] = hi - lo, math.sqrt(s / L), last + 1
@@ -328,21 +330,41 @@ def _residual(t: np.ndarray, dev: np.ndarray, dwells: np.ndarray, band: float, s
     """:func:`residual_oscillation` but its ``dominant_hz``; with the worst dwell's oscillation (or
     None) and the period, for :func:`_with_frequency` (the spectrum is the costly part: a run computes
     it for its worst motor only). ``slices``: the dwells' :func:`window_slices`, if known."""
+    return _residuals(t, [dev], [band], dwells, slices)[0]
+
+
+def _residuals(t: np.ndarray, devs: list, bands: list, dwells: np.ndarray, slices=None) -> list:
+    """:func:`_residual` of each signal of ``devs`` (shape (N,) each) with its band, in one compiled
+    call per dwell length (a run's signals share their dwells)."""
     by_length: dict[int, list] = {}
     for s in window_slices(t, dwells) if slices is None else slices:
         if s.stop - s.start >= 8:
-            by_length.setdefault(s.stop - s.start, []).append(dev[s])
+            by_length.setdefault(s.stop - s.start, []).append(s)
     if not by_length:
-        return ({"peak_to_peak": None, "rms": None, "settling_time_s": None, "dominant_hz": None,
-                 "band": band}, None, 0.0)
+        return [({"peak_to_peak": None, "rms": None, "settling_time_s": None, "dominant_hz": None,
+                  "band": band}, None, 0.0) for band in bands]
     Ts = float(t[1] - t[0])
-    groups = [_dwell_oscillations(np.stack(rows), Ts, band) for rows in by_length.values()]
-    worst = max(((g, int(np.argmax(g["peak_to_peak"]))) for g in groups),
-                key=lambda gk: gk[0]["peak_to_peak"][gk[1]])
-    g, k = worst
-    return ({"peak_to_peak": float(g["peak_to_peak"][k]), "rms": float(max(x["rms"].max() for x in groups)),
-             "settling_time_s": float(max(x["settling_time_s"].max() for x in groups)),
-             "dominant_hz": None, "band": band}, g["oscillation"][k], Ts)
+    groups = []
+    for length, windows in by_length.items():
+        rows = np.stack([dev[w] for dev in devs for w in windows]).astype(float, copy=False)
+        V, pinv = _cubic_fit(length)
+        oscillation = np.empty(rows.shape)
+        band = np.repeat(np.asarray(bands, dtype=float), len(windows))
+        stats = _oscillations(rows, V, pinv, band, oscillation)
+        groups.append((len(windows), stats, oscillation))
+    out = []
+    for i, band in enumerate(bands):
+        own = [{"peak_to_peak": st[0, i * d:(i + 1) * d], "rms": st[1, i * d:(i + 1) * d],
+                "settling_time_s": st[2, i * d:(i + 1) * d] * Ts, "oscillation": osc[i * d:(i + 1) * d]}
+               for d, st, osc in groups]
+        worst = max(((g, int(np.argmax(g["peak_to_peak"]))) for g in own),
+                    key=lambda gk: gk[0]["peak_to_peak"][gk[1]])
+        g, k = worst
+        out.append(({"peak_to_peak": float(g["peak_to_peak"][k]),
+                     "rms": float(max(x["rms"].max() for x in own)),
+                     "settling_time_s": float(max(x["settling_time_s"].max() for x in own)),
+                     "dominant_hz": None, "band": band}, g["oscillation"][k], Ts))
+    return out
 
 
 def _with_frequency(out: dict, worst: np.ndarray | None, Ts: float) -> dict:
@@ -392,13 +414,16 @@ def run_metrics(signals: dict[str, np.ndarray], windows: np.ndarray, dwells: np.
         out["velocity_estimation"] = velocity_estimation(signals["qdot"], signals["qdot_hat"])
     if dwells is not None:
         motor = 1e3 * (signals["q_m"] - signals["q_d"])
-        slices = window_slices(t, dwells)
-        motors = [_residual(t, motor[:, j], dwells, MOTOR_BAND_MRAD, slices) for j in range(motor.shape[1])]
+        devs, bands = [motor[:, j] for j in range(motor.shape[1])], [MOTOR_BAND_MRAD] * motor.shape[1]
+        if "e_X_true" in signals:
+            devs.append(-1e3 * signals["e_X_true"][:, 0])
+            bands.append(PLATFORM_BAND_MM)
+        residuals = _residuals(t, devs, bands, dwells)
+        motors = residuals[:motor.shape[1]]
         out["residual_oscillation"] = {
             "cause": "structural vibration" if flexible else "closed-loop ringing",
             "motor_mrad": _with_frequency(*max(motors, key=lambda m: m[0]["peak_to_peak"] or 0.0)),
         }
         if "e_X_true" in signals:
-            out["residual_oscillation"][f"platform_{axes[0]}_mm"] = _with_frequency(*_residual(
-                t, -1e3 * signals["e_X_true"][:, 0], dwells, PLATFORM_BAND_MM, slices))
+            out["residual_oscillation"][f"platform_{axes[0]}_mm"] = _with_frequency(*residuals[-1])
     return out
