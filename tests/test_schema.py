@@ -215,3 +215,10 @@ def test_a_value_derived_from_a_section_is_built_once_per_section_object():
     d = base.to_dict()
     d["controller"]["theta0"].append(9.0)
     assert base.to_dict() != d  # to_dict's lists are the caller's own
+
+
+def test_only_values_the_check_converts_are_remembered():
+    from pkmctl.schema import _converted
+
+    assert all(_converted(h) for h in (bool, str, int, float, float | None, tuple[float, ...]))
+    assert not any(_converted(h) for h in (list[float], dict, object))

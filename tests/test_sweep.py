@@ -402,18 +402,22 @@ def test_a_tls_cluster_on_loopback_runs_the_sweep_and_refuses_a_client_without_c
         assert not (tmp_path / "n").exists()
 
 
-def test_chunks_balance_the_workers_and_fit_the_memory_limit():
+def test_chunks_balance_the_workers_and_run_in_batches_within_the_memory_limit():
     from pkmctl.loop import estimate_memory
     from pkmctl.scenario import load_scenario
     from pkmctl.sweep.executors import LocalExecutor
+    from pkmctl.sweep.runs import memory_batches
 
-    base = load_scenario("table4_dm")
     two = LocalExecutor(2)
-    assert sweep.chunk_length(2000, two, base) == two.max_chunk  # many runs: the largest chunks
-    assert sweep.chunk_length(40, two, base) == 5  # few: four chunks per worker
-    assert sweep.chunk_length(0, two, base) == 1
-    _, run_bytes = estimate_memory(base)
-    tight = base.set("simulation.memory_limit_mb", 2 * 3 * run_bytes / 2**20)  # three runs per worker
-    assert sweep.chunk_length(2000, two, tight) == 3
+    assert sweep.chunk_length(2000, two) == two.max_chunk  # many runs: the largest chunks
+    assert sweep.chunk_length(40, two) == 5  # few: four chunks per worker
+    assert sweep.chunk_length(0, two) == 1
+    base = load_scenario("table4_dm")
+    run_bytes = estimate_memory(base)[1]
+    tight = base.set("simulation.memory_limit_mb", 2 * 3.5 * run_bytes / 2**20)  # 3 runs for each of 2
+    assert memory_batches({i: tight for i in range(8)}, share=2) == [[0, 1, 2], [3, 4, 5], [6, 7]]
+    assert memory_batches({i: tight for i in range(8)}, share=1) == [[0, 1, 2, 3, 4, 5, 6], [7]]
+    fine = tight.set("simulation.Ts", tight.simulation.Ts / 2)  # twice the periods: twice the memory
+    assert memory_batches({0: tight, 1: fine, 2: tight, 3: fine, 4: fine}, share=2) == [[0, 1], [2, 3], [4]]
     huge = base.set("simulation.memory_limit_mb", run_bytes / 2**20 / 10)
-    assert sweep.chunk_length(2000, two, huge) == 1  # a run alone, whatever its size
+    assert memory_batches({0: huge, 1: huge}) == [[0], [1]]  # a run alone, whatever its size

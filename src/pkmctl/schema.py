@@ -181,7 +181,7 @@ def validate(obj, section: str | None = None) -> None:
     hints = _hints(cls)
     for f in _fields(cls):
         raw = getattr(obj, f.name)
-        memo = _memo_key(cls, f.name, raw)
+        memo = _memo_key(cls, f.name, raw) if _converted(hints[f.name]) else None
         value = _CHECKED.get(memo, _UNCHECKED) if memo is not None else _UNCHECKED
         if value is _UNCHECKED:
             value = check_value(f"{section}.{key_of(f)}", hints[f.name], raw, f.metadata)
@@ -209,6 +209,14 @@ def _memo_key(cls, name: str, value):
 
 
 _PLAIN_TYPES = frozenset({bool, int, float, str, type(None)})
+
+
+def _converted(hint) -> bool:
+    """Whether :func:`check_value` returns a new immutable value for a field of type ``hint`` (a bool,
+    str, int, float or tuple, optional or not): only those values are kept in :data:`_CHECKED`, never
+    a caller's mutable object (a plugin's field of another type is checked every time)."""
+    hint, _ = _unwrap_optional(hint)
+    return hint in (bool, str, int, float) or typing.get_origin(hint) is tuple
 
 
 def _plain_data(value) -> bool:

@@ -20,7 +20,7 @@ def test_the_gap_counts_fall_with_the_threshold_and_cover_the_duration():
     counts = [f["gaps_over_us"][str(us)]["count"] for us in THRESHOLDS_US]
     assert counts == sorted(counts, reverse=True)
     assert 0.2 <= f["duration_s"] < 0.3 and f["reads"] > 1000
-    assert (f["max_gap_us"] >= 1000) == (counts[-1] > 0)
+    assert (f["max_gap_us"] >= 1000) == (counts[-1] > 0) and f["max_gap_us"] > 0  # a read takes time
     one = f["gaps_over_us"]["100"]
     assert one["per_1e4_periods"] == pytest.approx(one["count"] / (f["duration_s"] / 5e-4) * 1e4)
 
@@ -44,3 +44,5 @@ def test_a_stopped_process_is_a_gap_of_the_stop_s_length():
 def test_a_duration_that_is_not_positive_is_refused():
     with pytest.raises(ValueError, match="positive"):
         spin_floor(0.0)
+    with pytest.raises(ValueError, match="positive"):
+        spin_floor(0.1, period=0.0)

@@ -53,9 +53,9 @@ def _spin_kernel():
             now = ts[0] * 1_000_000_000 + ts[1]
             reads += 1
             gap = now - last
+            longest = max(longest, gap)
             if gap > threshold_ns:
                 histogram[min(gap // BIN_NS, histogram.shape[0] - 1)] += 1
-                longest = max(longest, gap)
             last = now
             if now - start >= duration_ns:
                 return now - start, longest, reads
@@ -78,12 +78,14 @@ def spin_floor(duration: float = 10.0, cpu: int | None = None, period: float = 0
     Returns
     -------
     dict
-        ``cpu``, ``duration_s``, ``reads`` (clock reads), ``max_gap_us``, and per threshold of
+        ``cpu``, ``duration_s``, ``reads`` (clock reads), ``max_gap_us`` (the longest time between
+        two reads), and per threshold of
         :data:`THRESHOLDS_US` (µs, as a string key) the gaps longer than it: ``count``,
         ``per_s`` and ``per_1e4_periods`` (the first threshold: longer than; the others: at least).
     """
-    if not duration > 0:
-        raise ValueError(f"the measurement's duration must be positive, not {duration!r} s")
+    if not duration > 0 or not period > 0:
+        raise ValueError(f"the measurement's duration and period must be positive, not {duration!r} s and "
+                         f"{period!r} s")
     spin = _spin_kernel()
     histogram = np.zeros(BINS, np.int64)
     spin(1_000_000, THRESHOLDS_US[0] * 1000, np.zeros(BINS, np.int64))  # compile outside the measurement

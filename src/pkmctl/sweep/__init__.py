@@ -4,8 +4,9 @@ A sweep is a base scenario and a list of **points** (:mod:`pkmctl.sweep.grammar`
 ``"section.key" → value`` applied by the scenario's one override rule
 (:func:`pkmctl.scenario.set_keys`). Each run produces one row (:mod:`pkmctl.sweep.runs`).
 
-No lost work: runs go in small compiled batches (:func:`pkmctl.loop.run_batch`, at most 16 runs,
-a few tens of milliseconds); each finished batch is appended at once to a log in ``DIR/rows/``
+No lost work: runs go in chunks of compiled batches (:func:`pkmctl.loop.run_batch`; a chunk holds at
+most 64 runs locally, a fraction of a second, and runs in batches within the memory limit); each
+finished chunk is appended at once to a log in ``DIR/rows/``
 (:mod:`pkmctl.sweep.log`; by the worker process that ran it, locally; by the client, for a Dask
 cluster). A sweep restarted with the same command reads the logs, skips the points that are done
 and runs the others. At the end the logs are consolidated, one row per point, into
@@ -103,8 +104,8 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
     keep_signals : bool
         Also save every run's signals (``signals/run-NNNNNN.npz``).
     chunk_size : int, optional
-        Points per task, run as one compiled batch and logged when it finishes (default: at most
-        16 locally, 64 on a Dask cluster, and at least 4 tasks per worker).
+        Points per task, run in compiled batches within the memory limit and logged when it finishes
+        (default: at most 64, and at least 4 tasks per worker).
     progress : callable, optional
         ``progress(done, total)`` after each chunk.
 
@@ -132,7 +133,7 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
             signals.mkdir(exist_ok=True)
         done = done_ids(logs, points)
         todo = [(i, p) for i, p in enumerate(points) if i not in done]
-        size = chunk_size or chunk_length(len(todo), ex, base_scenario)
+        size = chunk_size or chunk_length(len(todo), ex)
         finished = len(done)
         if progress:
             progress(finished, len(points))
@@ -153,10 +154,10 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
     return SweepResult(len(points), len(todo), len(points) - len(todo), failed, out, files, notes)
 
 
-def chunk_length(todo: int, ex, base_scenario) -> int:
-    """Runs per chunk: at most ``ex.max_chunk``, about four chunks per worker (so that the workers end
-    together), and no more than ``simulation.memory_limit_mb`` allows each worker's chunk, the base
-    scenario's size (:func:`pkmctl.loop.estimate_memory`) standing for every run's.
+def chunk_length(todo: int, ex) -> int:
+    """Runs per chunk: at most ``ex.max_chunk``, and about four chunks per worker (so that the workers
+    end together). A chunk runs in batches that fit the memory limit
+    (:func:`pkmctl.sweep.runs.memory_batches`).
 
     Parameters
     ----------
@@ -164,14 +165,8 @@ def chunk_length(todo: int, ex, base_scenario) -> int:
         Runs left to do.
     ex : LocalExecutor or DaskExecutor
         Where the chunks run (``workers``, ``max_chunk``).
-    base_scenario : Scenario
-        The sweep's base scenario.
     """
-    from pkmctl.loop import estimate_memory
-
-    _, run_bytes = estimate_memory(base_scenario)
-    by_memory = int(base_scenario.simulation.memory_limit_mb * 2**20 / (ex.workers * max(run_bytes, 1.0)))
-    return max(1, min(ex.max_chunk, math.ceil(todo / (4 * ex.workers)) if todo else 1, by_memory))
+    return max(1, min(ex.max_chunk, math.ceil(todo / (4 * ex.workers)) if todo else 1))
 
 
 def _save_returned(rows: list[dict], signals: Path | None) -> None:

@@ -45,7 +45,8 @@ class LocalExecutor:
 
         par = Parallel(n_jobs=self.workers, return_as="generator_unordered")
         me = os.getpid()
-        yield from par(delayed(run_chunk)(base, c, log_dir, signals_dir, 1, parent_pid=me) for c in chunks)
+        yield from par(delayed(run_chunk)(base, c, log_dir, signals_dir, 1, parent_pid=me, share=self.workers)
+                       for c in chunks)
 
     def map(self, func: Callable, items: Iterable) -> list:
         """``[func(x) for x in items]`` across the workers, in order (for the optimiser)."""

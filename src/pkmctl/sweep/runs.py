@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import io
+import math
 import os
 import threading
 import time
@@ -77,7 +78,7 @@ def watch_parent(parent_pid: int | None, poll: float = 0.5) -> None:
 
 def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = None,
               signals_dir: str | None = None, threads: int | None = None, *, parent_pid: int | None = None,
-              return_signals: bool = False) -> list[dict]:
+              return_signals: bool = False, share: int = 1) -> list[dict]:
     """Run several points as one compiled batch (:func:`pkmctl.loop.run_batch`).
 
     Parameters
@@ -97,6 +98,9 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
     return_signals : bool
         Put each finished run's ``.npz`` bytes in its row under ``"__signals__"`` (for a client that
         saves them, as with a Dask cluster).
+    share : int
+        Processes running chunks side by side on this machine: the chunk runs in batches within
+        ``simulation.memory_limit_mb / share`` (:func:`memory_batches`).
 
     Returns
     -------
@@ -113,8 +117,9 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
     load_plugins()  # a worker process knows the user's kinds as the client does
     if threads:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    points = dict(items)
     with _no_cyclic_gc():  # a chunk's objects are freed by reference counting; the collector only costs
-        results: dict[int, object] = {}
+        done: dict[int, dict] = {}
         scenarios = {}
         scenario = _base_scenario(base)
         for run_id, point in items:
@@ -122,20 +127,54 @@ def run_chunk(base: dict, items: list[tuple[int, dict]], log_dir: str | None = N
                 scenarios[run_id] = (scenario_from_dict(set_keys(base, point.items())[0]) if scenario is None
                                      else scenario_with(scenario, base, point.items()))
             except ScenarioError as err:
-                results[run_id] = err
-        results.update(zip(scenarios, run_batch(list(scenarios.values())), strict=True))
-        rows = []
-        for run_id, point in items:
-            try:
-                row = row_of(run_id, point, results[run_id])
-            except PkmctlError as err:
-                row = row_of(run_id, point, err)
-            if row["status"] == "ok" and (signals_dir or return_signals):
-                _keep_signals(row, results[run_id], signals_dir, return_signals)
-            rows.append(row)
+                done[run_id] = row_of(run_id, point, err)
+        for batch in memory_batches(scenarios, share):  # each batch's Runs freed once they are rows
+            for run_id, result in zip(batch, run_batch([scenarios[i] for i in batch]), strict=True):
+                done[run_id] = _row(run_id, points[run_id], result, signals_dir, return_signals)
+        rows = [done[run_id] for run_id, _ in items]
     if log_dir:
         append_rows(Path(log_dir) / f"rows-{os.getpid()}.jsonl", [_loggable(r) for r in rows])
     return rows
+
+
+def _row(run_id: int, point: dict, result, signals_dir: str | None, return_signals: bool) -> dict:
+    """The row of a finished run (its signals kept as asked), or of the error its metrics raised."""
+    try:
+        row = row_of(run_id, point, result)
+    except PkmctlError as err:
+        return row_of(run_id, point, err)
+    if row["status"] == "ok" and (signals_dir or return_signals):
+        _keep_signals(row, result, signals_dir, return_signals)
+    return row
+
+
+def memory_batches(scenarios: dict, share: int = 1) -> list[list[int]]:
+    """The run ids of ``scenarios`` (id → Scenario) in consecutive batches whose estimated memory
+    (:func:`pkmctl.loop.estimate_memory`) stays within the smallest ``simulation.memory_limit_mb`` of
+    their runs divided by ``share`` (the processes that run chunks side by side on this machine); a
+    run alone in its batch whatever its size (a run above its limit is refused when prepared).
+
+    Parameters
+    ----------
+    scenarios : dict
+        Run id → validated scenario, in run order.
+    share : int
+        Processes sharing the machine's memory.
+    """
+    from pkmctl.loop import estimate_memory
+
+    batches: list[list[int]] = []
+    used, limit = 0.0, math.inf
+    for run_id, sc in scenarios.items():
+        need = estimate_memory(sc)[1]
+        limit_here = min(limit, sc.simulation.memory_limit_mb * 2**20 / max(share, 1))
+        if batches and used + need <= limit_here:
+            batches[-1].append(run_id)
+            used, limit = used + need, limit_here
+        else:
+            batches.append([run_id])
+            used, limit = need, sc.simulation.memory_limit_mb * 2**20 / max(share, 1)
+    return batches
 
 
 def _base_scenario(base: dict):
