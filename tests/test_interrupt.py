@@ -48,3 +48,50 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path, args):
     assert lines == ["pkmctl: interrupted; nothing was written"], err
     assert not out.exists()
     assert not list(tmp_path.iterdir()), "something was written beside --out"
+
+
+def _in_imports(proc: subprocess.Popen, timeout: float = 30.0) -> bool:
+    """Wait until the process has loaded NumPy but not yet Numba's LLVM (it is importing the
+    command line); False if it got past that window before it was seen in it."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None:
+        try:
+            maps = open(f"/proc/{proc.pid}/maps").read()
+        except FileNotFoundError:
+            return False
+        if "llvmlite" in maps:
+            return False
+        if "_multiarray_umath" in maps:
+            return True
+        time.sleep(0.001)
+    return False
+
+
+def test_ctrl_c_while_the_command_line_imports_is_130_and_one_line(tmp_path):
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "pkmctl"]
+    assert script.value == "pkmctl.entry:main"  # the installed command starts from the light module
+    for attempt in range(10):  # the import window is a few tenths of a second: caught in it, or tried again
+        here = tmp_path / f"attempt{attempt}"
+        here.mkdir()
+        program = (f"import sys; sys.argv = ['pkmctl', 'run', 'table4_dm', '--out', {str(here / 'out')!r}]; "
+                   "from pkmctl.entry import main; main()")
+        proc = subprocess.Popen([sys.executable, "-c", program], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, cwd=here)
+        try:
+            caught = _in_imports(proc)
+            if not caught:
+                proc.kill()
+            else:
+                proc.send_signal(signal.SIGINT)
+            _, err = proc.communicate(timeout=120)
+        finally:
+            proc.kill()
+        if caught:
+            break
+    else:
+        pytest.fail("the import window was never caught")
+    assert proc.returncode == 130, err
+    assert [ln for ln in err.splitlines() if ln.strip()] == ["pkmctl: interrupted; nothing was written"], err
+    assert not list(here.iterdir())

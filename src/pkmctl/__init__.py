@@ -6,16 +6,15 @@ The flat namespace holds what a user reaches for first::
     run = simulate(load_scenario("table4_dm", ["trajectory.peak_g=15"]))
     run.metrics(), run.to_pandas(), run.plot()
 
-Names load on first use (importing pkmctl stays light and changes no global state: not the
-matplotlib backend, not Numba's threads). The one thing importing does is register pkmctl's own
-compiled-code cache locators (:mod:`pkmctl.compile_cache`), which only affect pkmctl's functions.
+Names load on first use: importing pkmctl imports nothing heavy and changes no global state (not
+the matplotlib backend, not Numba's threads), so the command line catches a Ctrl-C from its first
+milliseconds. pkmctl's compiled-code cache locators (:mod:`pkmctl.compile_cache`) are registered by
+:mod:`pkmctl.compiler`, which every module with a compiled kernel imports first.
 """
 
 from __future__ import annotations
 
 import importlib
-
-from pkmctl import compile_cache as _compile_cache  # noqa: F401  (before any compiled kernel)
 
 _EXPORTS = {
     "simulate": "pkmctl.loop", "run_batch": "pkmctl.loop", "prepare": "pkmctl.loop",

@@ -32,6 +32,7 @@ from pkmctl.commands.common import (
     say,
     tls_settings,
 )
+from pkmctl.entry import INTERRUPTED
 from pkmctl.errors import PkmctlError
 from pkmctl.experiments import EXPERIMENTS
 
@@ -296,7 +297,7 @@ def main() -> None:
               "simulation.memory_limit_mb only as far as the machine allows)", file=sys.stderr)
         sys.exit(2)
     if code == 130:
-        print("pkmctl: interrupted; nothing was written", file=sys.stderr)
+        print(INTERRUPTED, file=sys.stderr)
     if isinstance(code, int) and code:
         sys.exit(code)
 

@@ -30,6 +30,8 @@ import inspect
 
 from numba import njit
 
+from pkmctl import compile_cache as _compile_cache  # noqa: F401  (its locators before any kernel is cached)
+
 try:
     from numba.core import postproc
     from numba.core.compiler import CompilerBase, DefaultPassBuilder
