@@ -377,3 +377,22 @@ def test_the_torque_peak_and_roughness_are_numpys_in_one_pass():
     assert math.isfinite(peak[0]) and math.isfinite(rough[0]) and math.isnan(peak[1]) and math.isnan(rough[1])
     one = _torque_columns(np.array([[-3.0, 2.0]]))
     assert one[0].tolist() == [3.0, 2.0] and np.isnan(one[1]).all()
+
+
+def test_the_velocity_and_saturation_columns_are_numpys_in_one_pass():
+    rng = np.random.default_rng(4)
+    qdot, vhat = rng.normal(0, 5, (400, 2)), rng.normal(0, 5, (400, 2))
+    v = M.velocity_estimation(qdot, vhat)
+    err = vhat - qdot
+    np.testing.assert_array_equal(v["peak_rad_s"], np.max(np.abs(err), axis=0))
+    np.testing.assert_allclose(v["rms_rad_s"], np.sqrt(np.mean(err**2, axis=0)), rtol=1e-14)
+    np.testing.assert_array_equal(v["amplitude_rad_s"], np.max(np.abs(qdot), axis=0))
+    tau = rng.normal(0, 100, (400, 2))
+    s = M.saturation(tau, np.array([150.0, 120.0]))
+    assert s["fraction"] == [float(np.mean(np.abs(tau[:, 0]) > 150)), float(np.mean(np.abs(tau[:, 1]) > 120))]
+    np.testing.assert_array_equal(s["peak_command_Nm"], np.max(np.abs(tau), axis=0))
+    tau[7, 0], vhat[3, 1] = np.nan, np.nan
+    assert math.isnan(M.saturation(tau, 150.0)["peak_command_Nm"][0])
+    v = M.velocity_estimation(qdot, vhat)
+    assert math.isnan(v["peak_rad_s"][1]) and math.isnan(v["rms_rad_s"][1])
+    assert math.isfinite(v["peak_rad_s"][0])

@@ -88,15 +88,41 @@ def _torque_columns(a):
 
 @kernel
 def _fraction_above(a, limit):
-    """Per column of ``a``, the fraction of the rows with ``|a| > limit`` (per column)."""
+    """Per column of ``a`` (N ≥ 1 rows): the fraction of the rows with ``|a| > limit`` (per column),
+    and ``max |a|`` (NaN with a NaN sample, as :func:`_columns`)."""
     N, m = a.shape
-    out = np.zeros(m)
+    out, peak = np.zeros(m), np.empty(m)
     for j in range(m):
+        p, nan = abs(a[0, j]), False
         for k in range(N):
-            if abs(a[k, j]) > limit[j]:
+            v = a[k, j]
+            if abs(v) > limit[j]:
                 out[j] += 1.0
+            p = max(p, abs(v))
+            nan = nan or math.isnan(v)
         out[j] /= N
-    return out
+        peak[j] = np.nan if nan else p
+    return out, peak
+
+
+@kernel
+def _velocity_columns(qdot, vhat):
+    """Per column: ``max |q̂̇ − q̇|``, its RMS and ``max |q̇|`` (N ≥ 1 rows; NaN with a NaN sample,
+    as :func:`_columns` of ``vhat − qdot`` and of ``qdot``: the same operations in the same order)."""
+    N, m = qdot.shape
+    peak, rms_, amp = np.empty(m), np.empty(m), np.empty(m)
+    for j in range(m):
+        e0 = vhat[0, j] - qdot[0, j]
+        p, s, a, sa = abs(e0), 0.0, abs(qdot[0, j]), 0.0
+        for k in range(N):
+            e = vhat[k, j] - qdot[k, j]
+            p, s = max(p, abs(e)), s + e * e
+            v = qdot[k, j]
+            a, sa = max(a, abs(v)), sa + v * v
+        peak[j] = np.nan if math.isnan(s) else p
+        rms_[j] = math.sqrt(s / N)
+        amp[j] = np.nan if math.isnan(sa) else a
+    return peak, rms_, amp
 
 
 def columns(a: np.ndarray) -> np.ndarray:
@@ -196,17 +222,22 @@ def _percent(value: np.ndarray, amplitude: np.ndarray) -> list:
 
 def velocity_estimation(qdot: np.ndarray, vhat: np.ndarray) -> dict[str, list]:
     """Peak and RMS velocity-estimation error per joint, rad/s and % of ``max |q̇|``."""
-    err = columns(np.asarray(vhat) - qdot)
-    amp, peak, r = columns(qdot)[2], err[2], err[3]
+    qdot, vhat = np.asarray(qdot, dtype=float), np.asarray(vhat, dtype=float)
+    if qdot.shape[0] == 0:
+        raise ValueError("no samples")
+    peak, r, amp = _velocity_columns(qdot.reshape(qdot.shape[0], -1), vhat.reshape(vhat.shape[0], -1))
     return {"peak_rad_s": peak.tolist(), "rms_rad_s": r.tolist(), "amplitude_rad_s": amp.tolist(),
             "peak_percent": _percent(peak, amp), "rms_percent": _percent(r, amp)}
 
 
 def saturation(tau_cmd: np.ndarray, tau_max: np.ndarray) -> dict[str, list]:
     """Fraction of the periods whose command exceeded ``±tau_max``, and the largest command, per joint."""
+    tau_cmd = np.asarray(tau_cmd, dtype=float)
+    if tau_cmd.shape[0] == 0:
+        raise ValueError("no samples")
     limit = np.ascontiguousarray(np.broadcast_to(tau_max, tau_cmd.shape[1:]), dtype=float)
-    return {"fraction": _fraction_above(np.asarray(tau_cmd, dtype=float), limit).tolist(),
-            "peak_command_Nm": columns(tau_cmd)[2].tolist(), "limit_Nm": limit.tolist()}
+    fraction, peak = _fraction_above(tau_cmd, limit)
+    return {"fraction": fraction.tolist(), "peak_command_Nm": peak.tolist(), "limit_Nm": limit.tolist()}
 
 
 def dominant_frequency(x: np.ndarray, Ts: float, fmin: float = 5.0) -> float | None:

@@ -49,14 +49,19 @@ def per_motor(values: tuple, n: int, default: float, name: str) -> np.ndarray:
     ScenarioError
         If it has neither 0, 1 nor ``n`` values.
     """
+    return np.asarray(_per_motor(values, n, default, name), dtype=float)
+
+
+def _per_motor(values: tuple, n: int, default: float, name: str) -> list[float]:
+    """:func:`per_motor` as a list of floats."""
     values = tuple(values)
     if not values:
-        return np.full(n, default)
+        return [float(default)] * n
     if len(values) == 1:
-        return np.full(n, values[0])
+        return [float(values[0])] * n
     if len(values) != n:
         raise ScenarioError(f"plant.{name} must have 1 or {n} values (one per motor), got {len(values)}")
-    return np.asarray(values, dtype=float)
+    return [float(v) for v in values]
 
 
 def actuation_block(config, n: int) -> np.ndarray:
@@ -65,15 +70,15 @@ def actuation_block(config, n: int) -> np.ndarray:
     def get(name, default):
         return getattr(config, name, default)
 
-    gain = 1.0 + per_motor(get("torque_constant_error", ()), n, 0.0, "torque_constant_error")
-    offset = per_motor(get("torque_offset", ()), n, 0.0, "torque_offset")
-    coulomb = per_motor(get("coulomb", ()), n, 0.0, "coulomb")
-    viscous = per_motor(get("viscous_extra", ()), n, 0.0, "viscous_extra")
+    gain = [1.0 + e for e in _per_motor(get("torque_constant_error", ()), n, 0.0, "torque_constant_error")]
+    offset = _per_motor(get("torque_offset", ()), n, 0.0, "torque_offset")
+    coulomb = _per_motor(get("coulomb", ()), n, 0.0, "coulomb")
+    viscous = _per_motor(get("viscous_extra", ()), n, 0.0, "viscous_extra")
     f_c = get("current_loop_hz", 0.0)
-    ideal = (f_c == 0.0 and np.all(gain == 1.0) and not np.any(offset) and not np.any(coulomb)
-             and not np.any(viscous))
+    ideal = (f_c == 0.0 and all(g == 1.0 for g in gain) and not any(offset) and not any(coulomb)
+             and not any(viscous))  # plain floats (a NaN counts as set, as with numpy's any)
     head = [float(ideal), 2 * math.pi * f_c, get("friction_smoothing", 1e-3)]
-    return np.concatenate([head, gain, offset, coulomb, viscous, np.zeros(n)])
+    return np.array(head + gain + offset + coulomb + viscous + [0.0] * n, dtype=float)
 
 
 def lag_states(config) -> int:
