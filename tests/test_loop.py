@@ -81,3 +81,23 @@ def test_a_batch_gives_exactly_the_single_runs_and_keeps_failures_apart():
     from pkmctl.errors import KinematicsError
 
     assert isinstance(results[4], KinematicsError)
+
+
+@pytest.mark.parametrize("kind", ["par2", "five_bar", "delta"])
+def test_the_measured_task_position_is_the_dgm_of_the_logged_joints(kind):
+    from pkmctl.experiments import paper_scenario
+    from pkmctl.experiments.cartesian import robot_scenario
+    from pkmctl.loop import measured_positions, prepare, run_compiled, task_positions
+
+    sc = (paper_scenario("table4_dm", ["trajectory.cycles=1"]) if kind == "par2"
+          else robot_scenario(kind, "dual_mode", "high_gain", cycles=1))
+    for extra, logged in ((None, True), ("off", False), ("tight", False)):
+        case = sc if extra is None else (sc.set("safety.in_simulation", "off") if extra == "off"
+                                         else sc.set("safety.e_max", 1e-4))  # monitor mode, trips early
+        prepared = prepare(case)
+        logs = run_compiled(prepared)  # every period: a monitoring supervisor never stops the run
+        assert logs["periods"] == prepared.periods
+        X = measured_positions(prepared, logs)
+        assert (X is logs["X_measured"]) == logged, (kind, extra)  # the supervisor's own DGM, when valid
+        again = task_positions(prepared.robot, np.ascontiguousarray(logs["q_m"]))
+        assert np.array_equal(X, again), (kind, extra)  # bit for bit either way

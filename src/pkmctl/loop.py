@@ -63,7 +63,7 @@ LOOP_SIGNATURE = types.UniTuple(types.int64, 3)(
     types.FunctionType(CONTROLLER_STEP), _V, _V, _V, _V,
     _M, types.float64, _I, _V, _I, _V, _I, types.float64,
     _M, _M, _M, _M, _M, _M, _V,
-    types.FunctionType(VIBRATION_STEP), _V, _V, _V, _M, _M,
+    types.FunctionType(VIBRATION_STEP), _V, _V, _V, _M, _M, _M,
 )
 
 
@@ -91,7 +91,7 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
                 ctrl_step, cp, cstate, sp, sst,
                 ref, Ts, substeps, tau_max, delay, enc, oracle, compute_delay,
                 log_x, log_qm, log_vhat, log_tau, log_ostate, log_cstate, log_mode,
-                vib_step, vp, vstate, aux, log_aux, log_vstate):
+                vib_step, vp, vstate, aux, log_aux, log_vstate, log_X):
     """Run ``ref.shape[0]`` sampling periods; returns ``(status, k, code)``.
 
     ``status`` is :data:`OK`, :data:`NON_FINITE`, :data:`INVALID_CONFIGURATION` (then ``code`` is
@@ -100,7 +100,9 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
     ``vstate``, the supervisor's ``sst`` and the noise generator in ``aux`` are advanced in place.
     ``log_tau`` holds the controller's command (after the vibration stage) in its first n columns and
     the applied torque in the last n; ``log_mode`` the supervisor's mode; ``log_aux`` the ``p``
-    auxiliary commands then the ``a`` auxiliary measurements (``aux``, :mod:`pkmctl.plant.auxiliary`).
+    auxiliary commands then the ``a`` auxiliary measurements (``aux``, :mod:`pkmctl.plant.auxiliary`);
+    ``log_X`` the supervisor's ``DGM(q_m)`` of the period (valid where it checked:
+    :func:`measured_positions`).
     """
     n = vhat0.shape[0]
     nx = x0.shape[0]
@@ -170,6 +172,8 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
         for j in range(log_vstate.shape[1]):
             log_vstate[k, j] = vstate[j]
         log_mode[k] = sst[0]
+        for j in range(m):
+            log_X[k, j] = X[j]
         if sst[0] == SUPERVISOR_STOPPED:
             return STOPPED, k + 1, 0
         if compute_delay > 0.0:  # the previous torque still acts until the new one is computed
@@ -193,13 +197,13 @@ BATCH_SIGNATURE = types.void(
     types.FunctionType(CONTROLLER_STEP), _M, _M, _M, _M,
     _T, types.float64, _I, _M, _I, _M, _I, types.float64,
     _T, _T, _T, _T, _T, _T, _M,
-    types.FunctionType(VIBRATION_STEP), _M, _M, _M, _T, _T, types.int64[:, ::1],
+    types.FunctionType(VIBRATION_STEP), _M, _M, _M, _T, _T, _T, types.int64[:, ::1],
 )
 
 
 def _closed_loop_batch(deriv, sense, check, PP, X0, RP, obs_step, OP, OS, VHAT0, ctrl_step, CP, CS, SP, SST,
                        REFS, Ts, substeps, TAU_MAX, delay, ENC, oracle, compute_delay,
-                       LX, LQM, LV, LTAU, LOS, LCS, LMODE, vib_step, VP, VS, AUX, LAUX, LVS, STATUS):
+                       LX, LQM, LV, LTAU, LOS, LCS, LMODE, vib_step, VP, VS, AUX, LAUX, LVS, LXM, STATUS):
     """:func:`closed_loop` for a batch of runs that share their components' kinds and shapes.
 
     Every argument that differs between runs has the run along its first axis; runs are spread
@@ -210,7 +214,8 @@ def _closed_loop_batch(deriv, sense, check, PP, X0, RP, obs_step, OP, OS, VHAT0,
         st, k, code = closed_loop(deriv, sense, check, PP[r], X0[r], RP[r], obs_step, OP[r], OS[r], VHAT0[r],
                                   ctrl_step, CP[r], CS[r], SP[r], SST[r], REFS[r], Ts, substeps, TAU_MAX[r],
                                   delay, ENC[r], oracle, compute_delay, LX[r], LQM[r], LV[r], LTAU[r],
-                                  LOS[r], LCS[r], LMODE[r], vib_step, VP[r], VS[r], AUX[r], LAUX[r], LVS[r])
+                                  LOS[r], LCS[r], LMODE[r], vib_step, VP[r], VS[r], AUX[r], LAUX[r], LVS[r],
+                                  LXM[r])
         STATUS[r, 0], STATUS[r, 1], STATUS[r, 2] = st, k, code
 
 
@@ -475,7 +480,8 @@ class PreparedRun:
                 "observer_state": np.zeros((*lead, N, self.observer.logged)),
                 "controller_state": np.zeros((*lead, N, self.controller.logged)),
                 "supervisor_mode": np.zeros((*lead, N)), "aux": np.zeros((*lead, N, sum(self.aux_counts))),
-                "vibration_state": np.zeros((*lead, N, self.vibration.logged))}
+                "vibration_state": np.zeros((*lead, N, self.vibration.logged)),
+                "X_measured": np.zeros((*lead, N, len(self.robot.axes)))}
 
     def kernels(self) -> tuple:
         """The compiled kernels, in the loop's order (they are the same for a whole batch)."""
@@ -513,7 +519,7 @@ def loop_arguments(kernels: tuple, arrays: tuple, settings: tuple, logs: dict) -
             rows, Ts, substeps, tau_max, delay, enc, oracle, compute_delay,
             logs["x"], logs["q_m"], logs["qdot_hat"], logs["tau_all"], logs["observer_state"],
             logs["controller_state"], logs["supervisor_mode"],
-            vib_step, vp, vstate, aux, logs["aux"], logs["vibration_state"])
+            vib_step, vp, vstate, aux, logs["aux"], logs["vibration_state"], logs["X_measured"])
 
 
 def prepare(scenario) -> PreparedRun:
@@ -716,6 +722,20 @@ def task_positions(robot, q: np.ndarray) -> np.ndarray:
     return _task_positions(robot, q)
 
 
+def measured_positions(prepared: PreparedRun, logs: dict) -> np.ndarray:
+    """``DGM(q_m)`` of every period, m: the loop's log of the supervisor's own evaluation when it
+    checked every period of the run and never tripped (then every configuration was regular), else
+    computed again from the logged joints (raising KinematicsError at the first singular one).
+    Either way the same compiled DGM on the same angles: the same numbers."""
+    from pkmctl.supervisor import RUN, SupervisorPacked, SupervisorState
+
+    sp, sst = prepared.supervisor[0], logs.get("supervisor_state")
+    if ("X_measured" in logs and sst is not None and sp[SupervisorPacked.ENABLED] > 0.0
+            and sst[SupervisorState.MODE] == RUN and sst[SupervisorState.TRIPS_SEEN] == 0.0):
+        return logs["X_measured"]
+    return _task_positions(prepared.robot, logs["q_m"])
+
+
 @kernel
 def _column_block(a, lo, hi):
     """Columns ``lo:hi`` of the 2-D ``a`` as a new C-contiguous array (numpy's strided copy of a few
@@ -739,7 +759,7 @@ def assemble_run(prepared: PreparedRun, logs: dict[str, np.ndarray]):
     n = robot.n_joints
     x = logs["x"]
     q, qdot = _column_block(x, 0, n), _column_block(x, n, 2 * n)
-    X_measured = _task_positions(robot, logs["q_m"])
+    X_measured = measured_positions(prepared, logs)
     X_true = _task_positions(robot, q)
     signals = {
         "t": ref.t, "X_d": ref.X, "Xdot_d": ref.Xd, "Xddot_d": ref.Xdd,

@@ -225,8 +225,11 @@ def _latch(st, reason, k, joint, value, limit):
 
 @njit(inline="always")
 def _check(sp, st, rp, k, q_m, vhat, ref, tau, fresh, late, operator, X):
-    """The reflexes of one period; returns the trip reason (0 when none)."""
+    """The reflexes of one period; returns the trip reason (0 when none). ``X = DGM(q_m)`` whatever
+    trips: the configuration is evaluated first (a run's loop logs it as the measured task position),
+    the reflexes are judged in their order."""
     n = q_m.shape[0]
+    code, cond = model.configuration(rp, q_m, X)
     for i in range(n):
         if not (math.isfinite(q_m[i]) and math.isfinite(vhat[i]) and math.isfinite(tau[i])):
             return NON_FINITE, i, 0.0, 0.0
@@ -253,7 +256,6 @@ def _check(sp, st, rp, k, q_m, vhat, ref, tau, fresh, late, operator, X):
             return JOINT_LIMIT, i, q_m[i], sp[hi + i]
         if abs(vhat[i]) > sp[_P.V_MAX]:
             return SPEED, i, vhat[i], sp[_P.V_MAX]
-    code, cond = model.configuration(rp, q_m, X)
     if code != 0:
         return CONFIGURATION, -1, float(code), 0.0
     if cond > sp[_P.MAX_COND]:
