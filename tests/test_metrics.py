@@ -396,3 +396,8 @@ def test_the_velocity_and_saturation_columns_are_numpys_in_one_pass():
     v = M.velocity_estimation(qdot, vhat)
     assert math.isnan(v["peak_rad_s"][1]) and math.isnan(v["rms_rad_s"][1])
     assert math.isfinite(v["peak_rad_s"][0])
+
+
+def test_velocity_estimation_refuses_an_estimate_of_another_shape():
+    with pytest.raises(ValueError, match="shape"):
+        M.velocity_estimation(np.zeros((10, 2)), np.zeros((9, 2)))

@@ -113,7 +113,7 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
     y = np.empty(2 * n + a)
     qm = np.empty(n)
     vhat = vhat0.copy()
-    tau_cmd, tau_out, X = np.empty(n), np.empty(n), np.empty(m)
+    tau_cmd, tau_out, X = np.empty(n), np.empty(n), np.zeros(m)  # X: zeros where the supervisor is off
     y_aux, u_aux, u_in = np.empty(a), np.zeros(p), np.empty(n + p)
     tau_sat_prev = np.zeros(n)
     buffer = np.zeros((delay + 1, n))
@@ -358,7 +358,8 @@ _WHY = {NON_FINITE: "the plant state became non-finite"}
 _FLOATS_PER_PERIOD = (16, 10, 27)
 """Upper bound of the float64 values one period keeps, ``a + b·m + c·n`` (m task axes, n joints): the
 reference (task and joint space), the loop's logs (plant state ≤ 4n, observer state ≤ 3n,
-controller state ≤ n + 2), the Run's task-space signals and the metrics' temporaries."""
+controller state ≤ n + 2, the measured task position m), the Run's task-space signals and the
+metrics' temporaries."""
 
 
 def nominal_robot(scenario):

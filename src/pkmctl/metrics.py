@@ -223,6 +223,8 @@ def _percent(value: np.ndarray, amplitude: np.ndarray) -> list:
 def velocity_estimation(qdot: np.ndarray, vhat: np.ndarray) -> dict[str, list]:
     """Peak and RMS velocity-estimation error per joint, rad/s and % of ``max |q̇|``."""
     qdot, vhat = np.asarray(qdot, dtype=float), np.asarray(vhat, dtype=float)
+    if qdot.shape != vhat.shape:
+        raise ValueError(f"q̇ and its estimate differ in shape: {qdot.shape} and {vhat.shape}")
     if qdot.shape[0] == 0:
         raise ValueError("no samples")
     peak, r, amp = _velocity_columns(qdot.reshape(qdot.shape[0], -1), vhat.reshape(vhat.shape[0], -1))
