@@ -44,7 +44,16 @@ from pkmctl.control import CONTROLLERS
 from pkmctl.errors import ScenarioError
 from pkmctl.observers import OBSERVERS
 from pkmctl.robots import ROBOTS
-from pkmctl.schema import derived, fields_by_key, from_mapping, key_of, param, reference_rows, validate
+from pkmctl.schema import (
+    derived,
+    fields_by_key,
+    from_mapping,
+    key_of,
+    param,
+    reference_rows,
+    validate,
+    value_image,
+)
 from pkmctl.supervisor import SafetyConfig
 from pkmctl.trajectory import TRAJECTORIES
 from pkmctl.vibration import VIBRATION
@@ -482,20 +491,10 @@ but the swept ones, which are then validated once instead of once per run."""
 _sections: dict = {}
 
 
-def _frozen(value):
-    """A hashable image of plain data telling apart values Python calls equal (``1``, ``1.0``, ``True``;
-    ``0.0`` and ``-0.0``, by a float's exact ``repr``)."""
-    if isinstance(value, dict):
-        return ("dict", tuple((k, _frozen(v)) for k, v in value.items()))
-    if isinstance(value, list | tuple):
-        return (type(value).__name__, tuple(_frozen(v) for v in value))
-    return (type(value).__name__, repr(value) if isinstance(value, float) else value)
-
-
 def _section(cls, body: dict, sec: str):
     """:func:`~pkmctl.schema.from_mapping`, remembered for bodies seen before (sections are frozen)."""
     try:
-        key = (cls, sec, _frozen(body))
+        key = (cls, sec, value_image(body))
         hash(key)
     except TypeError:  # a value that is not plain data: validate it, and let validation say why
         return from_mapping(cls, body, sec)

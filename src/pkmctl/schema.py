@@ -178,51 +178,59 @@ def validate(obj, section: str | None = None) -> None:
     """
     cls = type(obj)
     section = section or getattr(cls, "section", cls.__name__)
-    hints = _hints(cls)
-    for f in _fields(cls):
+    for f, hint, kept in _field_plan(cls):
         raw = getattr(obj, f.name)
-        memo = _memo_key(cls, f.name, raw) if _converted(hints[f.name]) else None
-        value = _CHECKED.get(memo, _UNCHECKED) if memo is not None else _UNCHECKED
-        if value is _UNCHECKED:
-            value = check_value(f"{section}.{key_of(f)}", hints[f.name], raw, f.metadata)
-            if memo is not None:
-                if len(_CHECKED) >= _CHECKED_MAX:
-                    _CHECKED.clear()
-                _CHECKED[memo] = value
-        object.__setattr__(obj, f.name, value)
+        object.__setattr__(obj, f.name, _checked(cls, f, hint, raw, section) if kept
+                           else check_value(f"{section}.{key_of(f)}", hint, raw, f.metadata))
 
 
 _CHECKED: dict = {}
-"""``(class, field, type, value) → checked value`` of the values :func:`validate` accepted: a value
+"""``(class, field, value image) → checked value`` of the values :func:`validate` accepted: a value
 is checked once per field (a sweep's points repeat every key but the ones they change; checking
 them all again cost two thirds of building a point's scenario). :func:`check_value` is a function
 of the field's hint, metadata and value alone; refusals are not kept."""
 _CHECKED_MAX = 1 << 16
-_UNCHECKED = object()
 
 
-def _memo_key(cls, name: str, value):
-    """The key of ``value`` in :data:`_CHECKED`, or None for a value not kept there (not plain data).
-    The key holds the value's ``repr``: unlike ``==`` it tells ``0.0`` from ``-0.0``, and a float's
-    ``repr`` is exact."""
-    return (cls, name, type(value), repr(value)) if _plain_data(value) else None
+def _checked(cls, f, hint, raw, section: str):
+    """:func:`check_value` of ``raw`` for field ``f``, remembered in :data:`_CHECKED`."""
+    try:
+        key = (cls, f.name, value_image(raw))
+        hash(key)
+    except TypeError:  # not hashable: checked every time
+        return check_value(f"{section}.{key_of(f)}", hint, raw, f.metadata)
+    if key not in _CHECKED:
+        value = check_value(f"{section}.{key_of(f)}", hint, raw, f.metadata)
+        if len(_CHECKED) >= _CHECKED_MAX:
+            _CHECKED.clear()
+        _CHECKED[key] = value
+    return _CHECKED[key]
 
 
-_PLAIN_TYPES = frozenset({bool, int, float, str, type(None)})
+def value_image(value):
+    """A hashable image of plain data that tells apart values Python calls equal (``1``, ``1.0``,
+    ``True``; ``0.0`` and ``-0.0``, by a float's exact ``repr``): the key of every cache of checked
+    or built values."""
+    if isinstance(value, dict):
+        return ("dict", tuple((k, value_image(v)) for k, v in value.items()))
+    if isinstance(value, list | tuple):
+        return (type(value).__name__, tuple(value_image(v) for v in value))
+    return (type(value).__name__, repr(value) if isinstance(value, float) else value)
+
+
+@functools.cache
+def _field_plan(cls) -> tuple:
+    """``(field, hint, kept)`` of each field of ``cls``: ``kept`` when :func:`check_value` returns a
+    new immutable value for its type (a bool, str, int, float or tuple, optional or not), the only
+    values :data:`_CHECKED` keeps (never a caller's mutable object: a plugin's field of another type is
+    checked every time)."""
+    hints = _hints(cls)
+    return tuple((f, hints[f.name], _converted(hints[f.name])) for f in dataclasses.fields(cls))
 
 
 def _converted(hint) -> bool:
-    """Whether :func:`check_value` returns a new immutable value for a field of type ``hint`` (a bool,
-    str, int, float or tuple, optional or not): only those values are kept in :data:`_CHECKED`, never
-    a caller's mutable object (a plugin's field of another type is checked every time)."""
     hint, _ = _unwrap_optional(hint)
     return hint in (bool, str, int, float) or typing.get_origin(hint) is tuple
-
-
-def _plain_data(value) -> bool:
-    """Whether ``value`` is a bool, int, float, str or None, or a list or tuple of those (exact types)."""
-    t = type(value)
-    return t in _PLAIN_TYPES or (t in (list, tuple) and all(_plain_data(v) for v in value))
 
 
 def derived(section, name: str, build):
@@ -235,11 +243,6 @@ def derived(section, name: str, build):
         value = build()
         object.__setattr__(section, name, value)
     return value
-
-
-@functools.cache
-def _fields(cls) -> tuple:
-    return dataclasses.fields(cls)
 
 
 def from_mapping(cls, mapping: dict, section: str):
