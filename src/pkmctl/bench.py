@@ -178,11 +178,8 @@ def run(repeats: int = 15, compile_check: bool = True) -> dict:
     prepared = prepare(scenario)
     logs = run_compiled(prepared)
     periods = prepared.periods
-    loop_times, sim_times = [], []
+    loop_times, sim_times = _loop_times(prepared, repeats), []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        run_compiled(prepared)
-        loop_times.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         simulate(scenario)
         sim_times.append(time.perf_counter() - t0)
@@ -211,12 +208,17 @@ def loop_cost_us(repeats: int = 15) -> float:
     about 40 ms, would otherwise skew every ratio against it)."""
     prepared = prepare(load_scenario("table4_dm"))
     run_compiled(prepared)
+    return 1e6 * float(np.median(_loop_times(prepared, repeats))) / prepared.periods
+
+
+def _loop_times(prepared, repeats: int) -> list[float]:
+    """Wall time of ``repeats`` compiled runs of ``prepared``, s each (compiled already)."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         run_compiled(prepared)
         times.append(time.perf_counter() - t0)
-    return 1e6 * float(np.median(times)) / prepared.periods
+    return times
 
 
 @kernel
