@@ -707,6 +707,7 @@ def run_meta(prepared: PreparedRun, ref=None) -> dict:
         "controller_state_names": list(prepared.controller.state_names),
         "observer_state_names": list(prepared.observer.state_names),
         "plant_state_names": list(prepared.plant.state_names),
+        "vibration": prepared.vibration.name, "vibration_state_names": list(prepared.vibration.state_names),
         "gains_at": getattr(ctrl, "gains_at", None), "oracle_velocity": bool(obs.oracle),
         "peak_g_requested": ref.peak_g_requested, "peak_g_sampled": ref.peak_g_sampled,
         "peak_g_analytic": ref.peak_g_analytic, "max_condition": ref.max_condition,

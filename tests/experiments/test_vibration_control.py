@@ -25,5 +25,10 @@ def test_reduced_vibration_control_writes_its_section_and_measures_the_remedies(
     assert rows["best shaper (7.1)"]["platform_p2p_mm"] < none
     assert rows["end-point feedback (7.3)"]["platform_p2p_mm"] < none
     assert rows["piezo H∞, anti-windup"]["peak_piezo_V"] > 0.0
+    assert rows["flexibility-aware LQG (7.3)"]["cut_pct"] >= 80.0
+    assert rows["shaper + flexibility-aware LQG (7.3)"]["cut_pct"] >= 95.0
+    met = {t["remedy"]: t["met"] for t in data["targets"]}
+    assert met["flexibility-aware LQG (7.3)"] and met["shaper + flexibility-aware LQG (7.3)"]
+    assert data["composite_design"]["closed_loop_spectral_radius"] < 1.0
     md = (tmp_path / "vibration-control.md").read_text()
-    assert "ε_max" in md and "| remedy |" in md and "vibration_control_remedies.png" in md
+    assert "ε_max" in md and "**Targets at 20 G**" in md and "| remedy |" in md and "vibration_control_remedies.png" in md

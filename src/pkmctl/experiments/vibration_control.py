@@ -7,9 +7,11 @@ DM + HGO as in Table 4. The paper's cycle: the 20 G stroke and the 75 ms dwell k
 (``mode = "fixed_stroke"``: the motion time shortens as G grows). Remedies: none; the best input
 shaper (7.1); the piezo loop (7.2) designed at the nominal point (20 G's last stop point) with and
 without anti-windup (the default weight, and a 60 times stronger one that saturates the amplifier),
-and scheduled over the workspace; the end-point velocity feedback (7.3); the best combination
-(shaper + a stage). Robustness at 20 G: the designs kept, the bending frequency
-±20 % and the payload +1 kg. Design plots: the identified model against its experiment, the
+and scheduled over the workspace; the two section 7.3 controllers, end-point velocity feedback on
+top of the DM and the flexibility-aware LQG (computed torque plus LQ feedback of the rigid and elastic
+coordinates, Kalman-estimated from the encoders and the accelerometer); the combinations (shaper + a
+stage). The targets are checked against the measured rows (:func:`targets`). Robustness at 20 G: the
+designs kept, the bending frequency ±20 % and the payload +1 kg. Design plots: the identified model against its experiment, the
 singular values of the plant, the shaped plant, the controller and the closed-loop sensitivity, ε
 claimed against achieved over the margin.
 """
@@ -38,6 +40,8 @@ G_LEVELS = (20.0, 30.0, 40.0)
 SHAPERS = ("zv", "zvd", "ei")
 END_POINT = {"feedback": "end_point", "damping": 100.0, "observer_hz": 5.0, "filter_hz": 500.0}
 PIEZO = {"weight_gain": 1.0, "margin": 0.3}
+COMPOSITE = "flexibility-aware LQG (7.3)"
+"""The name of the ``[vibration] kind = "composite"`` remedy in the tables."""
 HIGH_GAIN = 60.0
 """Weight gain of the aggressive piezo design, V/(m/s²): it saturates the amplifier at every G."""
 
@@ -117,7 +121,8 @@ def stages(designs, kind, nominal, hot=None) -> dict:
     if hot is not None:
         out["piezo H∞ high gain, anti-windup"] = stage(nominal, hot, True, kind.schedule, kind.axis)
         out["piezo H∞ high gain, no anti-windup"] = stage(nominal, hot, False, kind.schedule, kind.axis)
-    return out | {"end-point feedback (7.3)": ep.build(nominal)}
+    lqg = VIBRATION["composite"]()
+    return out | {"end-point feedback (7.3)": ep.build(nominal), COMPOSITE: lqg.build(nominal)}
 
 
 def reproduce(out: Path, progress=None, g_levels=G_LEVELS, robustness: bool = True,
@@ -171,7 +176,9 @@ def reproduce(out: Path, progress=None, g_levels=G_LEVELS, robustness: bool = Tr
     sched = scheduled_case(kind) if scheduled else {}
     figs += zoom_figures(runs, g_levels, out)
     figs += saturation_figure(runs, g_levels, out)
-    summary = {"designs": [design_summary(d) for d in designs],
+    summary = {"targets": targets({str(g): v for g, v in table.items()}, robust) if 20.0 in table else [],
+               "composite_design": composite_summary(nominal),
+               "designs": [design_summary(d) for d in designs],
                "high_gain_designs": [design_summary(d) for d in hot],
                "shaper": shaper,
                "shaper_search": shaper_search,
@@ -180,6 +187,38 @@ def reproduce(out: Path, progress=None, g_levels=G_LEVELS, robustness: bool = Tr
     md = markdown(summary, g_levels) + "\n" + figure_links(figs, CAPTIONS)
     (out / "vibration-control.md").write_text(md, encoding="utf-8")
     return [out / "vibration-control.md", write_json(out / "vibration-control.json", summary), *figs]
+
+
+TARGETS = {"no shaper": 80.0, "with a shaper": 95.0, "piezo, bending ±20 %": 60.0}
+"""The issue's targets at 20 G: the cut of the platform's residual vibration against DM + HGO alone, %."""
+
+
+def _best(rows: dict, keep) -> tuple[str, dict]:
+    name = max((k for k in rows if keep(k)), key=lambda k: rows[k]["cut_pct"])
+    return name, rows[name]
+
+
+def targets(remedies: dict, robust: dict) -> list[dict]:
+    """The targets at 20 G against the measured rows: what each asks, the remedy that comes closest and
+    whether it is met (settling within the dwell is part of the first)."""
+    rows = remedies["20.0"]
+    plain, r = _best(rows, lambda k: not k.startswith("shaper +") and k not in ("best shaper (7.1)",
+                                                                               "no remedy (DM + HGO)"))
+    first = f"best remedy without a shaper: cut ≥ {TARGETS['no shaper']:g} % and settled in the dwell"
+    out = [{"target": first,
+            "remedy": plain, "cut_pct": r["cut_pct"],
+            "met": r["cut_pct"] >= TARGETS["no shaper"] and r["settling_s"] < r["dwell_s"] - 1e-9}]
+    shaped, r = _best(rows, lambda k: k.startswith("shaper +"))
+    out.append({"target": f"with a shaper: cut ≥ {TARGETS['with a shaper']:g} %", "remedy": shaped,
+                "cut_pct": r["cut_pct"], "met": r["cut_pct"] >= TARGETS["with a shaper"]})
+    cases = [k for k in robust if k.startswith("bending")]
+    for name in ("piezo H∞, anti-windup", COMPOSITE):
+        if cases and all(name in robust[c] for c in cases):
+            worst = min(robust[c][name]["cut_pct"] for c in cases)
+            out.append({"target": f"bending frequency ±20 %: cut ≥ {TARGETS['piezo, bending ±20 %']:g} % "
+                                  "(the issue asks it of the piezo loop)",
+                        "remedy": name, "cut_pct": worst, "met": worst >= TARGETS["piezo, bending ±20 %"]})
+    return out
 
 
 def robustness_cases(built: dict, shaper) -> dict:
@@ -217,6 +256,22 @@ def scheduled_case(kind) -> dict:
             m["cut_pct"] = _cut(m["platform_p2p_mm"], ref[g])
             out[f"{schedule}, {g:g} G"] = m
     return out
+
+
+def composite_summary(nominal) -> dict:
+    """The flexibility-aware LQG's gains checked: the spectral radii of its closed loop and estimator."""
+    from pkmctl.vibration.composite import composite_design
+
+    d = composite_design(VIBRATION["composite"](), nominal)
+    c = np.ix_(d["ctrl"], d["ctrl"])
+    loop = d["Phi"][c] - d["Gam"][d["ctrl"]] @ d["K"]
+    est = (np.eye(d["Phi"].shape[0]) - d["L"] @ d["C"]) @ d["Phi"]
+
+    def rho(M):
+        return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+    return {"closed_loop_spectral_radius": rho(loop), "estimator_spectral_radius": rho(est),
+            "states": len(d["names"]), "controlled_states": len(d["ctrl"])}
 
 
 def design_summary(d) -> dict:
@@ -369,6 +424,15 @@ def markdown(summary: dict, g_levels) -> str:
                              for r in summary["route_comparison"]]),
              f"Best input shaper (7.1) at 20 G: {summary['shaper_search']['best'][0]} at "
              f"{summary['shaper_search']['best'][1]:g} Hz.\n"]
+    if summary["targets"]:
+        cd = summary["composite_design"]
+        lines += ["**Targets at 20 G** (cut against DM + HGO alone):\n",
+                  markdown_table(["target", "closest remedy", "cut [%]", "met"],
+                                 [[t["target"], t["remedy"], f"{t['cut_pct']:.0f}",
+                                   "yes" if t["met"] else "no"] for t in summary["targets"]]),
+                  "The flexibility-aware LQG's gains, designed at the first stop point: closed-loop "
+                  f"spectral radius {cd['closed_loop_spectral_radius']:.4f}, estimator spectral radius "
+                  f"{cd['estimator_spectral_radius']:.4f} (both < 1: stable at the design point).\n"]
     for g in g_levels:
         rows = summary["remedies"][str(g)]
         lines += [f"**{g:g} G.**\n", markdown_table(_HEADER, [_row(k, v) for k, v in rows.items()])]

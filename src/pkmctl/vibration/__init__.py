@@ -7,7 +7,10 @@ control_period_aux`). ``kind = "none"`` (the default) adds nothing to the loop: 
 ``"loop_shaping"``: piezo damping by H∞ loop shaping on an identified model (section 7.2,
 :mod:`pkmctl.vibration.loop_shaping`);
 ``"end_point"``: the DM plus feedback of the end-point velocity estimated from the encoders and the
-accelerometer (section 7.3, :mod:`pkmctl.vibration.end_point`).
+accelerometer (section 7.3, :mod:`pkmctl.vibration.end_point`);
+``"composite"``: computed torque plus LQ feedback of the rigid and elastic coordinates, estimated by a
+Kalman filter of the flexible robot from the encoders and the accelerometer (section 7.3,
+:mod:`pkmctl.vibration.composite`).
 """
 
 from __future__ import annotations
@@ -47,11 +50,13 @@ class NoVibrationControl:
         return NO_VIBRATION
 
 
-from pkmctl.vibration.end_point import EndPointFeedback  # noqa: E402 (after the no-op)
+from pkmctl.vibration.composite import CompositeControl  # noqa: E402 (after the no-op)
+from pkmctl.vibration.end_point import EndPointFeedback  # noqa: E402
 from pkmctl.vibration.loop_shaping import LoopShapingDamping  # noqa: E402
 
-VIBRATION = {c.kind: c for c in (NoVibrationControl, LoopShapingDamping, EndPointFeedback)}
+VIBRATION = {c.kind: c for c in (NoVibrationControl, LoopShapingDamping, EndPointFeedback, CompositeControl)}
 """Vibration controllers by ``[vibration] kind``."""
 
-__all__ = ["NO_VIBRATION", "VIBRATION", "EndPointFeedback", "LoopShapingDamping", "NoVibrationControl",
+__all__ = ["NO_VIBRATION", "VIBRATION", "CompositeControl", "EndPointFeedback", "LoopShapingDamping",
+           "NoVibrationControl",
            "no_vibration_step"]
