@@ -190,7 +190,7 @@ def reproduce(out: Path, progress=None, g_levels=G_LEVELS, robustness: bool = Tr
 
 
 TARGETS = {"no shaper": 80.0, "with a shaper": 95.0, "piezo, bending ±20 %": 60.0}
-"""The issue's targets at 20 G: the cut of the platform's residual vibration against DM + HGO alone, %."""
+"""The targets at 20 G: the cut of the platform's residual vibration against DM + HGO alone, %."""
 
 
 def _best(rows: dict, keep) -> tuple[str, dict]:
@@ -216,7 +216,7 @@ def targets(remedies: dict, robust: dict) -> list[dict]:
         if cases and all(name in robust[c] for c in cases):
             worst = min(robust[c][name]["cut_pct"] for c in cases)
             out.append({"target": f"bending frequency ±20 %: cut ≥ {TARGETS['piezo, bending ±20 %']:g} % "
-                                  "(the issue asks it of the piezo loop)",
+                                  "(asked of the piezo loop)",
                         "remedy": name, "cut_pct": worst, "met": worst >= TARGETS["piezo, bending ±20 %"]})
     return out
 
