@@ -12,7 +12,8 @@ def test_reduced_vibration_control_writes_its_section_and_measures_the_remedies(
     files = reproduce(tmp_path, g_levels=(20.0,), robustness=False, scheduled=False)
     names = {p.name for p in files}
     assert {"vibration-control.md", "vibration-control.json", "vibration_control_design.png",
-            "vibration_control_remedies.png", "vibration_control_saturation.png"} <= names
+            "vibration_control_remedies.png", "vibration_control_saturation.png",
+            "vibration_control_lqg.png"} <= names
     assert all(p.exists() and p.stat().st_size > 0 for p in files)
     data = json.loads((tmp_path / "vibration-control.json").read_text())
     design = data["designs"][0]
@@ -31,4 +32,5 @@ def test_reduced_vibration_control_writes_its_section_and_measures_the_remedies(
     assert met["flexibility-aware LQG (7.3)"] and met["shaper + flexibility-aware LQG (7.3)"]
     assert data["composite_design"]["closed_loop_spectral_radius"] < 1.0
     md = (tmp_path / "vibration-control.md").read_text()
-    assert "ε_max" in md and "**Targets at 20 G**" in md and "| remedy |" in md and "vibration_control_remedies.png" in md
+    assert "ε_max" in md and "**Targets at 20 G**" in md and "| remedy |" in md
+    assert "vibration_control_remedies.png" in md and "vibration_control_lqg.png" in md

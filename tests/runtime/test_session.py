@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from pkmctl import load_scenario, simulate
+from pkmctl.errors import ScenarioError
 from pkmctl.hardware.local import LocalRobot
 from pkmctl.observers import LeadLag
 from pkmctl.run import Run
@@ -120,6 +121,20 @@ def test_a_signal_while_the_log_is_saved_is_held_and_a_second_one_interrupts():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.01)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_vibration_stage_the_robot_interface_cannot_feed_is_refused_in_one_line(tmp_path):
+    keys = ["plant.bending_hz=40", "plant.substeps=4", "sensor.accelerometer=true",
+            'vibration.kind="end_point"']
+    sc = load_scenario("table4_dm", keys)
+    with pytest.raises(ScenarioError, match="robot interface does not carry"):
+        Session(sc, LocalRobot(sc))
+    sets = [a for k in keys for a in ("--set", k)]
+    res = subprocess.run([*CLI, "rt", "table4_dm", "--robot", "local", "--out", str(tmp_path / "out"), *sets],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines()[-1].endswith('run it with vibration.kind = "none"')
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
 def test_the_warm_up_calls_the_period_with_every_type_the_session_will(monkeypatch):

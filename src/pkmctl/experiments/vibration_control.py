@@ -11,9 +11,10 @@ and scheduled over the workspace; the two section 7.3 controllers, end-point vel
 top of the DM and the flexibility-aware LQG (computed torque plus LQ feedback of the rigid and elastic
 coordinates, Kalman-estimated from the encoders and the accelerometer); the combinations (shaper + a
 stage). The targets are checked against the measured rows (:func:`targets`). Robustness at 20 G: the
-designs kept, the bending frequency ±20 % and the payload +1 kg. Design plots: the identified model against its experiment, the
-singular values of the plant, the shaped plant, the controller and the closed-loop sensitivity, ε
-claimed against achieved over the margin.
+designs kept, the bending frequency ±20 % and the payload +1 kg. Design plots: the identified model
+against its experiment, the singular values of the plant, the shaped plant, the controller and the
+closed-loop sensitivity, ε claimed against achieved over the margin; the LQG's platform error and its
+estimate of the arms' bending.
 """
 
 from __future__ import annotations
@@ -176,6 +177,7 @@ def reproduce(out: Path, progress=None, g_levels=G_LEVELS, robustness: bool = Tr
     sched = scheduled_case(kind) if scheduled else {}
     figs += zoom_figures(runs, g_levels, out)
     figs += saturation_figure(runs, g_levels, out)
+    figs += lqg_figure(runs, g_levels, out)
     summary = {"targets": targets({str(g): v for g, v in table.items()}, robust) if 20.0 in table else [],
                "composite_design": composite_summary(nominal),
                "designs": [design_summary(d) for d in designs],
@@ -375,7 +377,31 @@ def saturation_figure(runs: dict, g_levels, out: Path) -> list[Path]:
     return save_figure(fig, out / "vibration_control_saturation")
 
 
+def lqg_figure(runs: dict, g_levels, out: Path) -> list[Path]:
+    """The flexibility-aware LQG at the lowest G: the platform's error against DM + HGO, and its
+    Kalman filter's estimate of an arm's bending against the truth."""
+    g = min(g_levels)
+    names = ("no remedy (DM + HGO)", COMPOSITE, f"shaper + {COMPOSITE}")
+    fig, ax = subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    for k, name in enumerate(names):
+        run = runs[(g, name)]
+        ax[0].plot(run["t"], -1e3 * run["e_X_true"][:, 0], color=f"C{k}", lw=0.8, label=name)
+    lqg = runs[(g, COMPOSITE)]
+    names_hat = lqg.meta["vibration_state_names"]
+    ax[1].plot(lqg["t"], 1e3 * lqg["eta"][:, 0], "k", lw=1.2, label="arm 1 deflection η₁ (true)")
+    ax[1].plot(lqg["t"], 1e3 * lqg["vibration_state"][:, names_hat.index("eta1_1_hat")], "C1--", lw=0.9,
+               label="η̂₁, Kalman filter of the encoders and the accelerometer")
+    ax[0].set(ylabel="platform x − x_d [mm]", title=f"Flexibility-aware LQG (7.3) at {g:g} G")
+    ax[1].set(xlabel="t [s]", ylabel="modal deflection [mm]")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    return save_figure(fig, out / "vibration_control_lqg")
+
+
 CAPTIONS = {
+    "vibration_control_lqg": ("The flexibility-aware LQG: the platform's error against DM + HGO alone, "
+                              "and the estimated arm bending against the true one"),
     "vibration_control_design": ("Loop-shaping design at the stop point: identified model against the PRBS "
                                  "experiment; singular values of the plant, the shaped plant, the controller "
                                  "and the closed-loop sensitivity; stability margin claimed and achieved"),

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pkmctl.errors import ScenarioError
 from pkmctl.hardware.interface import Feedback, HardwareError
 from pkmctl.runtime.kernel import bind, rt_period
 from pkmctl.runtime.pacing import Pacer, now_ns, realtime_privileges, release_memory_lock
@@ -186,6 +187,10 @@ class Session:
     def __init__(self, scenario, robot, options: RuntimeOptions | None = None, progress=None):
         from pkmctl.loop import prepare
 
+        if scenario.vibration.kind != "none":
+            raise ScenarioError(f"vibration.kind = {scenario.vibration.kind!r} needs the piezo amplifiers or "
+                                "the platform accelerometer, which the robot interface does not carry: run it "
+                                'with vibration.kind = "none"')
         self.progress = progress or (lambda text: None)
         self.scenario, self.robot = scenario, robot
         self.options = options or RuntimeOptions()
