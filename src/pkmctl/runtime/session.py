@@ -189,8 +189,8 @@ class Session:
 
         if scenario.vibration.kind != "none":
             raise ScenarioError(f"vibration.kind = {scenario.vibration.kind!r} needs the piezo amplifiers or "
-                                "the platform accelerometer, which the robot interface does not carry: run it "
-                                'with vibration.kind = "none"')
+                                "the platform accelerometer, which the robot interface does not carry: run "
+                                'it with vibration.kind = "none"')
         self.progress = progress or (lambda text: None)
         self.scenario, self.robot = scenario, robot
         self.options = options or RuntimeOptions()
