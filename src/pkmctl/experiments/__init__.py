@@ -61,7 +61,7 @@ EXPERIMENTS = {
                          "Table 4-like comparisons on the five-bar, the Delta and Par2"),
     "vibration-control": Experiment(_M + "vibration_control:reproduce", 4,
                                     "Sections 7.2–7.3: piezo H∞ loop shaping with anti-windup, end-point "
-                                    "feedback and input shaping at 20–40 G"),
+                                    "feedback, the flexibility-aware LQG and input shaping at 20–40 G"),
     "animation": Experiment(_M + "animation:reproduce", 2,
                             "PD and DM at 20 G on the flexible robot, animated, the tracking error "
                             "magnified"),

@@ -178,7 +178,10 @@ def reproduce(out: Path, progress=None, g_levels=G_LEVELS, robustness: bool = Tr
     figs += zoom_figures(runs, g_levels, out)
     figs += saturation_figure(runs, g_levels, out)
     figs += lqg_figure(runs, g_levels, out)
-    summary = {"targets": targets({str(g): v for g, v in table.items()}, robust) if 20.0 in table else [],
+    rigid = metrics(run_with(scenario(20.0, RIGID)))
+    by_g = {str(g): v for g, v in table.items()}
+    summary = {"targets": targets(by_g, robust, rigid) if 20.0 in table else [],
+               "rigid_robot": rigid,
                "composite_design": composite_summary(nominal),
                "designs": [design_summary(d) for d in designs],
                "high_gain_designs": [design_summary(d) for d in hot],
@@ -200,9 +203,17 @@ def _best(rows: dict, keep) -> tuple[str, dict]:
     return name, rows[name]
 
 
-def targets(remedies: dict, robust: dict) -> list[dict]:
+RIGID = ["plant.bending_hz=0", "plant.piezo=false", "sensor.accelerometer=false"]
+"""The same robot with rigid arms: what DM + HGO leaves without any bending."""
+
+
+def targets(remedies: dict, robust: dict, rigid: dict | None = None) -> list[dict]:
     """The targets at 20 G against the measured rows: what each asks, the remedy that comes closest and
-    whether it is met (settling within the dwell is part of the first)."""
+    whether it is met (settling within the dwell is part of the first).
+
+    With ``rigid`` (the metrics of DM + HGO on the rigid-arm robot), a remedy added after DM + HGO that
+    only removes the bending cannot do better than the rigid robot: its **ceiling** in each case is
+    ``1 − p2p_rigid / p2p_case`` (the piezo loop's rows give the worst case's)."""
     rows = remedies["20.0"]
     plain, r = _best(rows, lambda k: not k.startswith("shaper +") and k not in ("best shaper (7.1)",
                                                                                "no remedy (DM + HGO)"))
@@ -217,9 +228,13 @@ def targets(remedies: dict, robust: dict) -> list[dict]:
     for name in ("piezo H∞, anti-windup", COMPOSITE):
         if cases and all(name in robust[c] for c in cases):
             worst = min(robust[c][name]["cut_pct"] for c in cases)
-            out.append({"target": f"bending frequency ±20 %: cut ≥ {TARGETS['piezo, bending ±20 %']:g} % "
-                                  "(asked of the piezo loop)",
-                        "remedy": name, "cut_pct": worst, "met": worst >= TARGETS["piezo, bending ±20 %"]})
+            row = {"target": f"bending frequency ±20 %: cut ≥ {TARGETS['piezo, bending ±20 %']:g} % "
+                             "(asked of the piezo loop)",
+                   "remedy": name, "cut_pct": worst, "met": worst >= TARGETS["piezo, bending ±20 %"]}
+            if rigid is not None and name != COMPOSITE:
+                base = [robust[c]["no remedy (DM + HGO)"]["platform_p2p_mm"] for c in cases]
+                row["ceiling_pct"] = min(_cut(rigid["platform_p2p_mm"], b) for b in base)
+            out.append(row)
     return out
 
 
@@ -452,10 +467,17 @@ def markdown(summary: dict, g_levels) -> str:
              f"{summary['shaper_search']['best'][1]:g} Hz.\n"]
     if summary["targets"]:
         cd = summary["composite_design"]
+        rigid = summary["rigid_robot"]["platform_p2p_mm"]
         lines += ["**Targets at 20 G** (cut against DM + HGO alone):\n",
-                  markdown_table(["target", "closest remedy", "cut [%]", "met"],
+                  markdown_table(["target", "closest remedy", "cut [%]", "met", "ceiling [%]"],
                                  [[t["target"], t["remedy"], f"{t['cut_pct']:.0f}",
-                                   "yes" if t["met"] else "no"] for t in summary["targets"]]),
+                                   "yes" if t["met"] else "no",
+                                   f"{t['ceiling_pct']:.0f}" if "ceiling_pct" in t else "—"]
+                                  for t in summary["targets"]]),
+                  "The ceiling is that of any remedy added after DM + HGO that only removes the bending (the "
+                  f"piezo loop): DM + HGO on the same robot with rigid arms leaves {rigid:.3f} mm, which no "
+                  "such remedy can remove; the ceiling is the cut that would leave exactly that, in the "
+                  "worst case.\n",
                   "The flexibility-aware LQG's gains, designed at the first stop point: closed-loop "
                   f"spectral radius {cd['closed_loop_spectral_radius']:.4f}, estimator spectral radius "
                   f"{cd['estimator_spectral_radius']:.4f} (both < 1: stable at the design point).\n"]
