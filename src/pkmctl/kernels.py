@@ -22,8 +22,9 @@ new process recompiled it.)
     period, reading the reference row ``ref`` (:data:`REFERENCE_ROW`); writes the velocity estimate.
 ``CONTROLLER_STEP(rp, cp, state, q_m, vhat, ref, tau)``
     writes the commanded torque ``tau`` and advances the controller state by one period.
-``VIBRATION_STEP(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux)``
+``VIBRATION_STEP(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux)``
     the vibration-control stage, after the controller: reads the auxiliary measurements ``y_aux``
+    and the torque sent in the previous period ``tau_prev`` (as the observer does)
     (the platform accelerometer, :mod:`pkmctl.plant.auxiliary`), may add to the controller's torque
     ``tau`` (feedback of the elastic coordinates) and writes the auxiliary commands ``u_aux`` (the
     piezo amplifiers' input voltages); advances its state by one period.
@@ -50,7 +51,7 @@ PLANT_SENSE = types.void(_V, _V, _V)
 PLANT_CHECK = types.int64(_V, _V)
 OBSERVER_STEP = types.void(_V, _V, _V, _V, _V, _V, _V)
 CONTROLLER_STEP = types.void(_V, _V, _V, _V, _V, _V, _V)
-VIBRATION_STEP = types.void(_V, _V, _V, _V, _V, _V, _V, _V, _V)
+VIBRATION_STEP = types.void(_V, _V, _V, _V, _V, _V, _V, _V, _V, _V)
 
 REFERENCE_ROW = "q_d (n), q̇_d (n), q̈_d (n), X_d (m), Ẋ_d (m), Ẍ_d (m)"
 """What one reference row holds, in order: the joint reference (rad, rad/s, rad/s²), then the task-space

@@ -96,7 +96,7 @@ cstate, tau_cmd, sp, sst, X, tau_out
     _observe_and_control(observe, qm, ref, tau_prev, rp, obs_step, op, ostate, vhat, ctrl_step, cp, cstate,
                          tau_cmd)
     if stage:
-        vib_step(rp, vp, vstate, qm, vhat, y_aux, ref, tau_cmd, u_aux)
+        vib_step(rp, vp, vstate, qm, vhat, y_aux, ref, tau_prev, tau_cmd, u_aux)
     supervise(sp, sst, rp, k, qm, vhat, ref, tau_cmd, fresh, late, operator, X, tau_out)
 
 

@@ -64,3 +64,15 @@ def test_accelerometer_without_bending_is_refused():
 
     with pytest.raises(ScenarioError, match="bending"):
         simulate(paper_scenario("table4_dm", ["sensor.accelerometer=true"]))
+
+
+def test_in_a_horizontal_plane_it_reads_no_gravity_at_rest():
+    from pkmctl.experiments.robots import CASES
+    from pkmctl.loop import prepare
+
+    five_bar = CASES[0]
+    p = prepare(paper_scenario("table4_dm", [*five_bar.overrides, "trajectory.peak_g=15.0",
+                                             "plant.tau_max=20.0", *BENT]))
+    y = np.zeros(2 * p.n + 2)
+    p.plant.sense(p.plant.params.copy(), p.plant.state0.copy(), y)
+    np.testing.assert_array_equal(y[2 * p.n:], [0.0, 0.0])  # gravity is normal to the plane of motion

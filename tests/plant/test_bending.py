@@ -169,3 +169,12 @@ def test_bending_makes_the_platform_ring_at_the_stop_points():
 def test_rigidity_scales_as_the_square_of_the_frequency():
     assert Bending(80.0).rigidity(ROBOT) == pytest.approx(4 * Bending(40.0).rigidity(ROBOT), rel=1e-12)
     assert math.isclose(Bending(40.0).rigidity(ROBOT), Bending(40.0, 0.3).rigidity(ROBOT))
+
+
+def test_a_current_loop_faster_than_the_integration_step_is_refused():
+    from pkmctl.errors import ScenarioError
+    from pkmctl.loop import prepare
+
+    with pytest.raises(ScenarioError, match="plant.substeps = 4 is too few"):
+        prepare(paper_scenario("table4_dm", ["plant.bending_hz=40", "plant.substeps=4",
+                                             "plant.current_loop_hz=5000"]))

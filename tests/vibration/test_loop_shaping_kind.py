@@ -53,8 +53,8 @@ def test_the_stage_runs_the_packed_controller_along_the_input_direction(nominal,
     for _ in range(50):
         y = rng.normal(0, 3.0, 2)
         y_aux = np.array([y[0] + ref[3 * 2 + 2 * 2], -9.81])  # the reference's specific force added
-        loop_shaping_stage_step(nominal.robot.packed(), comp.params, state, q, np.zeros(2), y_aux, ref, tau,
-                                u_aux)
+        loop_shaping_stage_step(nominal.robot.packed(), comp.params, state, q, np.zeros(2), y_aux, ref,
+                                np.zeros(2), tau, u_aux)
         u = np.zeros(1)
         ls.loop_shaping_step(cp, st, np.array([y[0]]), u)
         np.testing.assert_allclose(u_aux, designs[0].identified.direction * u[0], atol=1e-9)
@@ -69,7 +69,7 @@ def test_the_schedule_weights_are_one_hot_at_a_design_point_and_a_partition_betw
     for q, hot in ((ds[0].identified.q, 0), (0.5 * (ds[0].identified.q + ds[1].identified.q), None)):
         state = comp.state0.copy()
         loop_shaping_stage_step(nominal.robot.packed(), comp.params, state, q, np.zeros(2), np.zeros(2), ref,
-                                np.zeros(2), np.zeros(2))
+                                np.zeros(2), np.zeros(2), np.zeros(2))
         w = state[1:3]
         assert w.sum() == pytest.approx(1.0)
         if hot is not None:

@@ -276,19 +276,14 @@ def scheduled_case(kind) -> dict:
 
 
 def composite_summary(nominal) -> dict:
-    """The flexibility-aware LQG's gains checked: the spectral radii of its closed loop and estimator."""
+    """The flexibility-aware LQG's gains checked: the worst spectral radii of its closed loop and estimator
+    along the reference."""
     from pkmctl.vibration.composite import composite_design
 
     d = composite_design(VIBRATION["composite"](), nominal)
-    c = np.ix_(d["ctrl"], d["ctrl"])
-    loop = d["Phi"][c] - d["Gam"][d["ctrl"]] @ d["K"]
-    est = (np.eye(d["Phi"].shape[0]) - d["L"] @ d["C"]) @ d["Phi"]
-
-    def rho(M):
-        return float(np.max(np.abs(np.linalg.eigvals(M))))
-
-    return {"closed_loop_spectral_radius": rho(loop), "estimator_spectral_radius": rho(est),
-            "states": len(d["names"]), "controlled_states": len(d["ctrl"])}
+    return {"closed_loop_spectral_radius": d["radii"]["closed_loop"],
+            "estimator_spectral_radius": d["radii"]["estimator"], "states": len(d["names"]),
+            "controlled_states": len(d["ctrl"])}
 
 
 def design_summary(d) -> dict:
@@ -478,9 +473,10 @@ def markdown(summary: dict, g_levels) -> str:
                   f"piezo loop): DM + HGO on the same robot with rigid arms leaves {rigid:.3f} mm, which no "
                   "such remedy can remove; the ceiling is the cut that would leave exactly that, in the "
                   "worst case.\n",
-                  "The flexibility-aware LQG's gains, designed at the first stop point: closed-loop "
-                  f"spectral radius {cd['closed_loop_spectral_radius']:.4f}, estimator spectral radius "
-                  f"{cd['estimator_spectral_radius']:.4f} (both < 1: stable at the design point).\n"]
+                  "The flexibility-aware LQG's gains, designed at the first stop point and checked at rest "
+                  f"points along the reference: worst closed-loop spectral radius "
+                  f"{cd['closed_loop_spectral_radius']:.4f}, worst estimator spectral radius "
+                  f"{cd['estimator_spectral_radius']:.4f} (both < 1).\n"]
     for g in g_levels:
         rows = summary["remedies"][str(g)]
         lines += [f"**{g:g} G.**\n", markdown_table(_HEADER, [_row(k, v) for k, v in rows.items()])]

@@ -80,6 +80,12 @@ class Accelerometer:
         return aux_channels(n_cmd, np.full(axes, self.noise_std), np.full(axes, self.range), self.seed, stage)
 
 
+def plane_gravity(robot) -> float:
+    """The gravity along the robot's vertical task axis, m/s²: what the accelerometer reads at rest
+    (0 for a robot moving in a horizontal plane, such as the horizontal five-bar)."""
+    return float(getattr(robot.dynamics, "g_plane", robot.dynamics.g))
+
+
 def accelerometer_of(sensor) -> Accelerometer | None:
     """The scenario's accelerometer (``[sensor]`` section), or None when there is none."""
     if not getattr(sensor, "accelerometer", False):

@@ -72,7 +72,7 @@ from scipy.optimize import brentq
 from pkmctl.compiler import kernel
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import PLANT_CHECK, PLANT_DERIV, PLANT_SENSE
-from pkmctl.plant.accelerometer import Accelerometer
+from pkmctl.plant.accelerometer import Accelerometer, plane_gravity
 from pkmctl.plant.actuation import FIELDS as ACTUATION_FIELDS
 from pkmctl.plant.actuation import ActuationPacked, actuation_block, effective_torque, lag_rates, lag_states
 from pkmctl.plant.component import Plant
@@ -692,7 +692,7 @@ def bending_plant(robot, q0, config, transmission: Transmission | None = None, s
     block = np.zeros(offsets["end"])
     head = {_B.N: n, _B.R: r, _B.M: m, _B.TRANSMISSION: float(transmission is not None),
             _B.I_MOT: robot.dynamics.I_mot, _B.K_T: k_t, _B.C_T: c_t, _B.F_V: robot.dynamics.f_v,
-            _B.G: robot.dynamics.g, _B.ACC_OMEGA: acc.omega if acc else 0.0, _B.O_ETA: layout["eta"],
+            _B.G: plane_gravity(robot), _B.ACC_OMEGA: acc.omega if acc else 0.0, _B.O_ETA: layout["eta"],
             _B.O_MOTOR: layout["motor"], _B.O_LAG: layout["lag"], _B.O_AMP: layout["amp"],
             _B.O_ACC: layout["acc"], _B.N_PIEZO: n if patches else 0, _B.N_ACC: m if acc else 0}
     for key, value in head.items():
@@ -730,7 +730,7 @@ def _equilibrium(robot, q0, mi: ModalIntegrals, K, layout: dict, k_t: float, lag
     if lag:
         x0[layout["lag"]:layout["lag"] + n] = hold
     if layout["acc"] >= 0:
-        x0[layout["acc"] + robot.vertical_axis] = -robot.dynamics.g
+        x0[layout["acc"] + robot.vertical_axis] = -plane_gravity(robot)
     return x0
 
 

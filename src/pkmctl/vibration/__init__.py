@@ -25,7 +25,7 @@ from pkmctl.schema import validate
 
 
 @kernel(VIBRATION_STEP)
-def no_vibration_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
+def no_vibration_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     """The stage of ``kind = "none"``: the auxiliary commands stay at zero, the torque untouched."""
     for j in range(u_aux.shape[0]):
         u_aux[j] = 0.0

@@ -27,23 +27,41 @@ weights: tip-angle error ``tip_error`` (rad), tip rate ``tip_rate`` (rad/s), def
 ``deflection`` (m), deflection rate ``deflection_rate`` (m/s), torque ``torque`` (N·m); a current-loop
 state, if the drives have one, is weighted like the torque and referenced to ``τ_ff``.
 
-**Observer.** The estimate ``x̂`` is the whole state of the nominal flexible plant (the model: the
-scenario's robot without its payload, the configured bending, amplifier and accelerometer). Each
-period it is corrected by the steady-state Kalman gain ``L`` with the innovation of the encoders
-(the hub angles ``θ = q − Cη``) and of the accelerometer (its filtered specific force), then
-predicted over the period by the nonlinear model itself (RK4, ``plant.substeps`` steps) under the
-torque sent (saturated at ``plant.tau_max``). ``L`` comes from the same linearisation: process noise
-a white torque disturbance of standard deviation ``torque_noise`` (N·m per period) on every motor,
-measurement noise the encoder's rounding (``Δ²/12``) and the accelerometer's per-sample noise.
+**Observer.** The estimate ``x̂`` is the whole state of the nominal flexible plant: the model is the
+scenario's robot without its payload, with the configured bending, current loop, amplifier and
+accelerometer, and without the drives' imperfections a designer does not know (Coulomb friction,
+extra viscous friction, torque-constant error and offset). Each period ``x̂`` is first predicted
+from the last estimate by the nonlinear model itself (RK4, ``plant.substeps`` steps) under the torque
+the robot was **sent** in the previous period (after the supervisor's limits). It is then corrected
+by the steady-state Kalman gain ``L`` with the innovation of the encoders (the hub angles
+``θ = q − Cη``) and of the accelerometer (its filtered specific force). A channel read at the
+accelerometer's range is clipped, and is left out of that period's correction. ``L`` comes from the
+same linearisation. The process noise is a white torque disturbance of standard deviation
+``torque_noise`` (N·m per period) on every motor. The measurement noise is the encoders' rounding
+(``Δ²/12``), their white noise and interpolation error, and the accelerometer's per-sample noise (at
+least a 16-bit ADC's rounding over its range).
+
+**Checks.** The gains are fixed. The design refuses them, in one line, unless the closed loop
+``Φ − ΓK`` and the estimator ``(I − LC)Φ`` are stable at the design point and at rest points along
+one cycle of the reference, each linearised there.
+
+**Reference rate.** ``Δη̄/T_s`` steps where the reference's jerk jumps, at the start and end of a
+quintic move, and the torque steps with it (by about 300 N·m in one period on Par2 at 20 G). On a
+robot the supervisor limits each step to ``tau_rate_max·T_s``, and the estimate follows the torque
+actually sent. ``reference_hz`` low-passes that rate to smooth the steps, at some cost in residual
+vibration.
 
 The stage computes the whole joint torque: the scenario's ``[controller]`` and ``[observer]`` still
 run (the supervisor watches their velocity estimate), but their torque is replaced. It needs arm
-bending (``plant.bending_hz > 0``) on rigid transmissions (``plant.model = "rigid"``) and the
-accelerometer; it leaves the piezo patches, if any, at their bias.
+bending (``plant.bending_hz > 0``) on rigid transmissions (``plant.model = "rigid"``), the
+accelerometer, and no delay between the torque computed and the torque applied
+(``plant.delay_samples = plant.compute_delay = 0``). It leaves the piezo patches, if any, at their
+bias. The Bryson weights are absolute: the defaults are tuned for Par2 at 2 kHz.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -56,15 +74,20 @@ from pkmctl.kernels import VIBRATION_STEP, Component
 from pkmctl.plant.accelerometer import accelerometer_of
 from pkmctl.plant.bending import bending_deriv, bending_of, bending_sense, plant_of
 from pkmctl.plant.rigid import holding_torque
+from pkmctl.plant.sensors import EncoderPacked
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
-_H = 16
-"""Header: ``[N, M, R, NX, NK, TS, SUB, TAU_MAX, O_ETA, O_PP, L_PP, O_K, O_L, O_GC, O_GB, O_CTRL]``."""
+_H = 18
+"""Header: ``[N, M, R, NX, NK, TS, SUB, TAU_MAX, O_ETA, O_PP, L_PP, O_K, O_L, O_GC, O_GB, O_CTRL,
+O_RANGE, LP]``, ``LP = exp(−2π f_r T_s)`` (0: no low-pass)."""
 _ENC_FLOOR = 1e-9
 """Smallest encoder noise standard deviation assumed (an ideal sensor), rad."""
-_ACC_FLOOR = 1e-4
-"""Smallest accelerometer noise standard deviation assumed (a noiseless sensor), m/s²."""
+_ADC_BITS = 16
+"""A noiseless accelerometer is still read by an ADC: its rounding, ``2·range/2¹⁶/√12``, is the smallest
+noise the filter assumes."""
+_PATH_POINTS = 12
+"""Operating points along one cycle of the reference at which the fixed gains are checked."""
 
 
 @kernel
@@ -79,12 +102,13 @@ def _reference(vp, state, ref, n, r, nk, eta, ogc, ogb, octrl, tff, xd, nx, ob, 
             k = idx - eta
             i, l = k // r, k % r
             bar = -(vp[ogc + l] * state[tff + i] + vp[ogb + l] * ref[2 * n + i])
-            state[xd + j + n * r] = (bar - state[nx + k]) / Ts if primed else 0.0
+            raw = (bar - state[nx + k]) / Ts if primed else 0.0
+            state[nx + n * r + k] = vp[17] * state[nx + n * r + k] + (1.0 - vp[17]) * raw
+            state[xd + j + n * r] = state[nx + n * r + k]
             state[xd + j] = bar
             state[nx + k] = bar
         elif idx >= eta + 2 * n * r:  # a current-loop state: its steady state under τ_ff
             state[xd + j] = state[tff + (idx - (eta + 2 * n * r)) % n]
-    state[ob] = 1.0
 
 
 @kernel
@@ -106,40 +130,47 @@ def _predict(pp, state, xh, u, h, sub, k1, nx):
             xh[i] += h / 6.0 * (state[a + i] + 2.0 * state[b + i] + 2.0 * state[c + i] + state[d + i])
 
 
-@kernel(VIBRATION_STEP)
-def composite_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
-    """Correct ``x̂``, write ``τ = τ_ff + K (x_d − x̂)``, predict ``x̂`` (module docstring).
-
-    ``state = [x̂ (nx), η̄ (n r) | primed, k1..k4, tmp (nx each), y (2n + m), u (n), τ_ff (n),
-    x_d (nk)]``."""
-    n, m, r, nx, nk = int(vp[0]), int(vp[1]), int(vp[2]), int(vp[3]), int(vp[4])
-    Ts, sub, tmax, eta = vp[5], int(vp[6]), vp[7], int(vp[8])
-    opp, lpp, oK, oL, ogc, ogb, octrl = (int(vp[9]), int(vp[10]), int(vp[11]), int(vp[12]), int(vp[13]),
-                                         int(vp[14]), int(vp[15]))
-    pp = vp[opp:opp + lpp]
-    ob = nx + n * r  # the scratch
-    k1, y, u = ob + 1, ob + 1 + 5 * nx, ob + 1 + 5 * nx + 2 * n + m
-    tff, xd = u + n, u + 2 * n
-    xh = state[:nx]
-    bending_sense(pp, xh, state[y:y + 2 * n + m])
+@kernel
+def _correct(vp, state, xh, q_m, y_aux, n, m, nx, oL, orng, y):
+    """``x̂ += L (y − ŷ)``; an accelerometer channel read at its range (clipped) is left out."""
     ny = n + m
-    for i in range(nx):  # the correction: x̂ += L (y − ŷ)
+    for i in range(nx):
         dx = 0.0
         for j in range(n):
             dx += vp[oL + i * ny + j] * (q_m[j] - state[y + j])
         for a in range(m):
-            dx += vp[oL + i * ny + n + a] * (y_aux[a] - state[y + 2 * n + a])
-        state[i] += dx
+            if abs(y_aux[a]) < vp[orng + a]:
+                dx += vp[oL + i * ny + n + a] * (y_aux[a] - state[y + 2 * n + a])
+        xh[i] += dx
+
+
+@kernel(VIBRATION_STEP)
+def composite_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
+    """Predict ``x̂`` under the torque sent, correct it, write ``τ = τ_ff + K (x_d − x̂)`` (module docstring).
+
+    ``state = [x̂ (nx), η̄ (n r), its filtered rate (n r) | primed, k1..k4, tmp (nx each), y (2n + m),
+    τ_ff (n), x_d (nk)]``."""
+    n, m, r, nx, nk = int(vp[0]), int(vp[1]), int(vp[2]), int(vp[3]), int(vp[4])
+    Ts, sub, tmax, eta = vp[5], int(vp[6]), vp[7], int(vp[8])
+    opp, lpp, oK, oL, ogc, ogb, octrl, orng = (int(vp[9]), int(vp[10]), int(vp[11]), int(vp[12]),
+                                               int(vp[13]), int(vp[14]), int(vp[15]), int(vp[16]))
+    pp = vp[opp:opp + lpp]
+    ob = nx + 2 * n * r  # the scratch
+    k1, y = ob + 1, ob + 1 + 5 * nx
+    tff, xd = y + 2 * n + m, y + 3 * n + m
+    xh = state[:nx]
+    if state[ob] > 0.0:  # x̂(k | k−1): the last estimate under the torque the robot was sent
+        _predict(pp, state, xh, tau_prev, Ts / sub, sub, k1, nx)
+    bending_sense(pp, xh, state[y:y + 2 * n + m])
+    _correct(vp, state, xh, q_m, y_aux, n, m, nx, oL, orng, y)
     model.inverse_dynamics(rp, ref, 0, ref, 2 * n, state, tff)
     _reference(vp, state, ref, n, r, nk, eta, ogc, ogb, octrl, tff, xd, nx, ob, Ts)
     for i in range(n):
         t = state[tff + i]
         for j in range(nk):
             t += vp[oK + i * nk + j] * (state[xd + j] - state[int(vp[octrl + j])])
-        t = min(max(t, -tmax), tmax)
-        tau[i] = t
-        state[u + i] = t
-    _predict(pp, state, xh, state[u:u + n], Ts / sub, sub, k1, nx)
+        tau[i] = min(max(t, -tmax), tmax)
+    state[ob] = 1.0
     for j in range(u_aux.shape[0]):
         u_aux[j] = 0.0
 
@@ -162,6 +193,9 @@ class CompositeControl:
         Bryson weight of the feedback torque, N·m.
     torque_noise : float
         Standard deviation of the torque disturbance the Kalman filter assumes, N·m per period.
+    reference_hz : float
+        Bandwidth of a first-order low-pass on the deflection-rate reference ``Δη̄/T_s``, Hz (0: none).
+        It smooths the torque's steps where the reference's jerk jumps (the ends of a quintic move).
     """
 
     kind = "composite"
@@ -174,6 +208,7 @@ class CompositeControl:
     deflection_rate: float = param(0.1, unit="m/s", gt=0.0, max=1e4)
     torque: float = param(100.0, unit="N·m", gt=0.0, max=1e6)
     torque_noise: float = param(1.0, unit="N·m", gt=0.0, max=1e6)
+    reference_hz: float = param(0.0, unit="Hz", min=0.0, max=1e5)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -192,24 +227,38 @@ class CompositeControl:
                          design["state0"], design["names"], scratch=design["scratch"])
 
 
-def _nominal_plant(prepared):
-    """The flexible model the stage believes: the scenario's plant on the nominal robot."""
-    sc = prepared.scenario
-    if bending_of(sc.plant) is None:
+_DRIVE_TRUTH = ("coulomb", "viscous_extra", "torque_constant_error", "torque_offset")
+"""The drives' imperfections a designer does not know: the model leaves them out."""
+
+
+def _model_scenario(sc):
+    """The scenario as the stage models it, refused if the stage cannot model it: the drives' unknown
+    imperfections cleared (their current loop, a known bandwidth, is kept).
+
+    Raises
+    ------
+    ScenarioError
+        Without arm bending, with compliant transmissions, or with a delay between the torque computed
+        and the torque applied (the prediction assumes the torque sent acts over the next period).
+    """
+    p = sc.plant
+    if bending_of(p) is None:
         raise ScenarioError('vibration.kind = "composite" models the arms\' bending: '
                             "set plant.bending_hz > 0")
-    if sc.plant.model != "rigid":
+    if p.model != "rigid":
         raise ScenarioError('vibration.kind = "composite" needs rigid transmissions in front of the bending '
                             'arms: set plant.model = "rigid"')
-    return plant_of(sc, prepared.robot, prepared.reference.q[0])
+    if p.delay_samples or p.compute_delay:
+        raise ScenarioError('vibration.kind = "composite" predicts the robot under the torque sent over the '
+                            "next period: set plant.delay_samples = 0 and plant.compute_delay = 0")
+    return sc.replace(plant=dataclasses.replace(p, **{k: () for k in _DRIVE_TRUTH}))
 
 
-def _indices(names: tuple[str, ...], n: int, r: int) -> tuple[list[int], list[int], int]:
-    """The controlled state indices (mechanical, then current-loop), the measured ones' count and the
-    first current-loop index (−1: none)."""
+def _indices(names: tuple[str, ...], n: int, r: int) -> tuple[list[int], list[int]]:
+    """The controlled state indices (mechanical, then current-loop) and the current-loop ones."""
     mech = list(range(2 * n + 2 * n * r))
     lag = [k for k, s in enumerate(names) if s.startswith("tau_a")]
-    return mech + lag, lag, (lag[0] if lag else -1)
+    return mech + lag, lag
 
 
 def _output_matrix(plant, n: int, m: int) -> np.ndarray:
@@ -229,6 +278,51 @@ def _output_matrix(plant, n: int, m: int) -> np.ndarray:
     return C
 
 
+def _discrete_model(plant, robot, q, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(Φ, Γ)`` of ``plant`` (at rest at tip angles ``q``) under the torque, held over ``Ts`` s."""
+    A, B = linearise(plant.deriv, plant.params, plant.state0, holding_torque(robot, q))
+    return zero_order_hold(A, B, Ts)
+
+
+def _measurement_noise(prepared, acc, n: int, m: int) -> np.ndarray:
+    """Standard deviations of the encoder readings (rounding, white noise, interpolation error; rad)
+    and of the accelerometer's (its noise, or at least a 16-bit ADC's rounding; m/s²)."""
+    enc = prepared.encoder
+    var = prepared.delta**2 / 12.0 + enc[EncoderPacked.NOISE] ** 2 + enc[EncoderPacked.INTERP] ** 2 / 2.0
+    adc = 2.0 * acc.range / 2**_ADC_BITS / math.sqrt(12.0)
+    return np.array([max(math.sqrt(var), _ENC_FLOOR)] * n + [max(acc.noise_std, adc)] * m)
+
+
+def _spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def _check_path(sc, prepared, K, L, C, ctrl) -> dict:
+    """The spectral radii of the fixed-gain loop and estimator at :data:`_PATH_POINTS` rest points along
+    one cycle of the reference (the worst of each).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first point where either is not stable.
+    """
+    ref, robot, Ts = prepared.reference, prepared.robot, sc.simulation.Ts
+    last = max(1, int(np.searchsorted(ref.t, ref.cycle_time)) - 1)
+    c, eye = np.ix_(ctrl, ctrl), np.eye(C.shape[1])
+    worst = {"closed_loop": 0.0, "estimator": 0.0}
+    for k in np.linspace(0, min(last, ref.t.size - 1), _PATH_POINTS).astype(int):
+        Phi, Gam = _discrete_model(plant_of(sc, robot, ref.q[k]), robot, ref.q[k], Ts)
+        for part, M in (("closed_loop", Phi[c] - Gam[ctrl] @ K), ("estimator", (eye - L @ C) @ Phi)):
+            rho = _spectral_radius(M)
+            if not rho < 1.0:
+                what = "closed loop" if part == "closed_loop" else "Kalman filter"
+                raise ScenarioError('vibration.kind = "composite": the gains designed at the first stop '
+                                    f"point leave the {what} unstable at t = {ref.t[k]:.3f} s of the "
+                                    f"reference (spectral radius {rho:.3f}); change the weights or the robot")
+            worst[part] = max(worst[part], rho)
+    return worst
+
+
 def composite_design(kind: CompositeControl, prepared) -> dict:
     """The stage's parameter vector, initial state and names, and the design's matrices.
 
@@ -236,43 +330,49 @@ def composite_design(kind: CompositeControl, prepared) -> dict:
     -------
     dict
         ``vp``, ``state0``, ``names``, ``scratch``; ``K`` (n, nk), ``L`` (nx, n + m), the discrete
-        model ``Phi``, ``Gam`` (torque input), ``C`` and the controlled indices ``ctrl``.
+        model ``Phi``, ``Gam`` (torque input), ``C`` at the design point, the controlled indices ``ctrl``
+        and ``radii``, the worst spectral radii of the loop and the estimator along the reference.
+
+    Raises
+    ------
+    ScenarioError
+        If the robot is one the stage cannot model (:func:`_model_scenario`), or a gain does not
+        stabilise the loop or the estimator at the design point or along the reference.
     """
-    sc, robot = prepared.scenario, prepared.robot
-    plant = _nominal_plant(prepared)
+    sc, robot = _model_scenario(prepared.scenario), prepared.robot
+    q0 = prepared.reference.q[0]
+    plant = plant_of(sc, robot, q0)
     acc = accelerometer_of(sc.sensor)
     n, m, Ts = prepared.n, len(robot.axes), sc.simulation.Ts
     names = plant.state_names
     r = sum(1 for s in names if s.startswith("eta1_"))
     nx = plant.state0.size
-    ctrl, lag, _ = _indices(names, n, r)
-    hold = holding_torque(robot, prepared.reference.q[0])
-    A, B = linearise(plant.deriv, plant.params, plant.state0, hold)
-    Phi, Gam = zero_order_hold(A, B, Ts)
+    ctrl, lag = _indices(names, n, r)
+    Phi, Gam = _discrete_model(plant, robot, q0, Ts)
     weights = ([kind.tip_error] * n + [kind.tip_rate] * n + [kind.deflection] * (n * r)
                + [kind.deflection_rate] * (n * r) + [kind.torque] * len(lag))
     c = np.ix_(ctrl, ctrl)
     K = lq_gain(Phi[c], Gam[ctrl], np.diag(1.0 / np.square(weights)), np.eye(n) / kind.torque**2,
                 'vibration.kind = "composite": the LQ design')
     C = _output_matrix(plant, n, m)
-    noise = [max(prepared.delta / math.sqrt(12.0), _ENC_FLOOR)] * n + [max(acc.noise_std, _ACC_FLOOR)] * m
     W = kind.torque_noise**2 * Gam @ Gam.T + 1e-18 * np.eye(nx)
-    L = kalman_gain(Phi, C, W, np.diag(np.square(noise)), 'vibration.kind = "composite": the Kalman filter')
+    V = np.diag(np.square(_measurement_noise(prepared, acc, n, m)))
+    L = kalman_gain(Phi, C, W, V, 'vibration.kind = "composite": the Kalman filter')
+    radii = _check_path(sc, prepared, K, L, C, ctrl)
     mi, Kb, _ = bending_of(sc.plant).matrices(robot)
-    I_h = robot.dynamics.I_mot
     Kinv = np.linalg.inv(Kb)
-    gc, gb = Kinv @ mi.c, Kinv @ (mi.s - I_h * mi.c)
+    gc, gb = Kinv @ mi.c, Kinv @ (mi.s - robot.dynamics.I_mot * mi.c)
     pp = plant.params
-    arrays = [K.ravel(), L.ravel(), gc, gb, np.asarray(ctrl, dtype=float), pp]
+    arrays = [K.ravel(), L.ravel(), gc, gb, np.asarray(ctrl, dtype=float), np.full(m, acc.range), pp]
     offsets = np.cumsum([_H] + [a.size for a in arrays])
-    oK, oL, ogc, ogb, octrl, opp = offsets[:6]
+    oK, oL, ogc, ogb, octrl, orng, opp = offsets[:7]
     head = [n, m, r, nx, len(ctrl), Ts, sc.plant.substeps, sc.plant.tau_max, 2 * n, opp, pp.size, oK, oL, ogc,
-            ogb, octrl]
+            ogb, octrl, orng, math.exp(-2 * math.pi * kind.reference_hz * Ts) if kind.reference_hz else 0.0]
     vp = np.concatenate([np.asarray(head, dtype=float), *arrays])
+    scratch = 1 + 5 * nx + 3 * n + m + len(ctrl)
     eta0 = plant.state0[2 * n:2 * n + n * r]
-    scratch = 1 + 5 * nx + 2 * n + m + 2 * n + len(ctrl)
-    state0 = np.concatenate([plant.state0, eta0, np.zeros(scratch)])
+    state0 = np.concatenate([plant.state0, eta0, np.zeros(n * r), np.zeros(scratch)])
     bars = tuple(f"eta_bar{i + 1}_{j + 1}" for i in range(n) for j in range(r))
-    logged = tuple(f"{s}_hat" for s in names) + bars
-    return {"vp": vp, "state0": state0, "names": logged, "scratch": scratch, "K": K, "L": L, "Phi": Phi,
-            "Gam": Gam, "C": C, "ctrl": ctrl}
+    bars += tuple(f"eta_bar_dot{i + 1}_{j + 1}" for i in range(n) for j in range(r))
+    return {"vp": vp, "state0": state0, "names": tuple(f"{s}_hat" for s in names) + bars, "scratch": scratch,
+            "K": K, "L": L, "Phi": Phi, "Gam": Gam, "C": C, "ctrl": ctrl, "radii": radii}

@@ -43,6 +43,7 @@ import numpy as np
 
 from pkmctl.compiler import kernel
 from pkmctl.kernels import VIBRATION_STEP, Component
+from pkmctl.plant.accelerometer import plane_gravity
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
@@ -51,7 +52,7 @@ _H = 8
 
 
 @kernel(VIBRATION_STEP)
-def end_point_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
+def end_point_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     """``τ += −Jᵀ F``, ``F`` the low-passed ``D_e (v̂_e − s J q̂̇ − (1 − s) Ẋ_d)``;
     ``state = [v̂ (m), F (m) | J (m·n), X (m), J̇q̇ (m)]``."""
     n, m = int(vp[0]), int(vp[1])
@@ -111,7 +112,7 @@ class EndPointFeedback:
         n, m = prepared.n, len(robot.axes)
         Ts = prepared.scenario.simulation.Ts
         vp = np.concatenate([[n, m, Ts, 2 * np.pi * self.observer_hz, float(self.feedback == "elastic"),
-                              robot.dynamics.g, robot.vertical_axis,
+                              plane_gravity(robot), robot.vertical_axis,
                               np.exp(-2 * np.pi * self.filter_hz * Ts)],
                              np.full(m, self.damping)])
         q0 = prepared.reference.q[0]

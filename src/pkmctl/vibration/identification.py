@@ -31,7 +31,7 @@ from pkmctl.kernels import VIBRATION_STEP, Component
 
 
 @kernel(VIBRATION_STEP)
-def excitation_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
+def excitation_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     """Play the stored excitation: ``u_aux = d·v_k`` (``vp = [p, N, d (p), v (N)]``), ``state = [k]``."""
     p, n = int(vp[0]), int(vp[1])
     k = int(state[0])

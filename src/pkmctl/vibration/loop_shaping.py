@@ -40,6 +40,7 @@ import numpy as np
 from pkmctl.compiler import kernel
 from pkmctl.control import loop_shaping as ls
 from pkmctl.kernels import VIBRATION_STEP, Component
+from pkmctl.plant.accelerometer import plane_gravity
 from pkmctl.plant.bending import piezo_of
 from pkmctl.schema import param, validate
 from pkmctl.vibration.identification import Experiment, Identified, identify_cached
@@ -49,7 +50,7 @@ _H = 9
 
 
 @kernel(VIBRATION_STEP)
-def loop_shaping_stage_step(rp, vp, state, q_m, vhat, y_aux, ref, tau, u_aux):
+def loop_shaping_stage_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     """The scheduled loop-shaping stage (module docstring); ``state = [v, w (ND) | per design …]``."""
     nd, p, n = int(vp[0]), int(vp[1]), int(vp[2])
     axis, col, f0, sched = int(vp[3]), int(vp[4]), vp[5], int(vp[6])
@@ -222,7 +223,7 @@ def stage(prepared, designs: list[Design], anti_windup: bool, schedule: str, axi
     if any(cp.size != lc for cp, _ in packed):
         raise ls.SynthesisError("the scheduled designs must have the same order")
     vert = prepared.robot.vertical_axis
-    g = prepared.robot.dynamics.g
+    g = plane_gravity(prepared.robot)
     f0 = -g if axis == vert else 0.0
     head = [len(designs), n, n, axis, 3 * n + 2 * m + axis, f0, 0 if schedule == "nearest" else 1, lc, lst]
     vp = np.concatenate([head, *[d.identified.direction for d in designs], *[d.identified.q for d in designs],

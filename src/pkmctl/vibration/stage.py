@@ -26,8 +26,8 @@ to 2.78 on the real axis and 2.83 on the imaginary one)."""
 
 
 def fastest_rate(scenario, robot) -> float:
-    """The bending plant's fastest rate, rad/s: its highest free elastic frequency, the amplifier's and
-    the accelerometer's bandwidths (0 for a plant without arm bending)."""
+    """The bending plant's fastest rate, rad/s: its highest free elastic frequency, the amplifier's, the
+    accelerometer's and the current loop's bandwidths (0 for a plant without arm bending)."""
     bending = bending_of(scenario.plant)
     if bending is None:
         return 0.0
@@ -42,6 +42,8 @@ def fastest_rate(scenario, robot) -> float:
         rates.append(2 * math.pi * patches.amplifier.bandwidth_hz)
     if acc is not None:
         rates.append(acc.omega)
+    if cfg.current_loop_hz > 0.0:
+        rates.append(2 * math.pi * cfg.current_loop_hz)
     return max(rates)
 
 
