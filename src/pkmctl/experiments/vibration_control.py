@@ -212,8 +212,9 @@ def targets(remedies: dict, robust: dict, rigid: dict | None = None) -> list[dic
     whether it is met (settling within the dwell is part of the first).
 
     With ``rigid`` (the metrics of DM + HGO on the rigid-arm robot), a remedy added after DM + HGO that
-    only removes the bending cannot do better than the rigid robot: its **ceiling** in each case is
-    ``1 − p2p_rigid / p2p_case`` (the piezo loop's rows give the worst case's)."""
+    acts on the bending is estimated to do no better than the rigid robot: its **ceiling** in each case
+    is ``1 − p2p_rigid / p2p_case`` (the piezo loop's rows give the worst case's; an estimate, since
+    peak-to-peak values do not subtract)."""
     rows = remedies["20.0"]
     plain, r = _best(rows, lambda k: not k.startswith("shaper +") and k not in ("best shaper (7.1)",
                                                                                "no remedy (DM + HGO)"))
@@ -469,10 +470,11 @@ def markdown(summary: dict, g_levels) -> str:
                                    "yes" if t["met"] else "no",
                                    f"{t['ceiling_pct']:.0f}" if "ceiling_pct" in t else "—"]
                                   for t in summary["targets"]]),
-                  "The ceiling is that of any remedy added after DM + HGO that only removes the bending (the "
-                  f"piezo loop): DM + HGO on the same robot with rigid arms leaves {rigid:.3f} mm, which no "
-                  "such remedy can remove; the ceiling is the cut that would leave exactly that, in the "
-                  "worst case.\n",
+                  "The ceiling is estimated for a remedy added after DM + HGO that acts on the bending (the "
+                  f"piezo loop): DM + HGO on the same robot with rigid arms leaves {rigid:.3f} mm, which "
+                  "removing the bending does not remove; the ceiling is the cut that would leave exactly "
+                  "that, in the worst case (an estimate, not a bound: peak-to-peak values do not "
+                  "subtract).\n",
                   "The flexibility-aware LQG's gains, designed at the first stop point and checked at rest "
                   f"points along the reference: worst closed-loop spectral radius "
                   f"{cd['closed_loop_spectral_radius']:.4f}, worst estimator spectral radius "
