@@ -382,10 +382,15 @@ def saturation_figure(runs: dict, g_levels, out: Path) -> list[Path]:
     ax[0].axhline(400, color="k", lw=0.5)
     ax[0].set(ylabel="amplifier output [V] (range 0–400 V)", title=f"Piezo voltage at {g:g} G")
     ax[1].set(xlabel="t [s]", ylabel="platform x − x_d [mm]")
-    for a in ax:
+    return _finished(fig, ax, out / "vibration_control_saturation")
+
+
+def _finished(fig, axes, path: Path) -> list[Path]:
+    """``fig`` saved at ``path`` once each of its ``axes`` has a grid and a legend."""
+    for a in axes:
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
-    return save_figure(fig, out / "vibration_control_saturation")
+    return save_figure(fig, path)
 
 
 def lqg_figure(runs: dict, g_levels, out: Path) -> list[Path]:
@@ -404,10 +409,7 @@ def lqg_figure(runs: dict, g_levels, out: Path) -> list[Path]:
                label="η̂₁, Kalman filter of the encoders and the accelerometer")
     ax[0].set(ylabel="platform x − x_d [mm]", title=f"Flexibility-aware LQG (7.3) at {g:g} G")
     ax[1].set(xlabel="t [s]", ylabel="modal deflection [mm]")
-    for a in ax:
-        a.grid(alpha=0.3)
-        a.legend(fontsize=7)
-    return save_figure(fig, out / "vibration_control_lqg")
+    return _finished(fig, ax, out / "vibration_control_lqg")
 
 
 CAPTIONS = {
