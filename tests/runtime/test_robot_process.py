@@ -136,7 +136,7 @@ def _on_time(session: Run) -> bool:
     return bool(np.all(session["fresh"][exp] > 0) and not np.any(session["missed"][exp] > 0))
 
 
-@pytest.mark.parametrize("transport", ["shm", "udp"])
+@pytest.mark.parametrize("transport", ["shm", pytest.param("udp", marks=pytest.mark.slow)])
 def test_table4_dm_on_the_robot_process_tracks_as_simulated(compiled, tmp_path, transport):  # noqa: F811
     """The RMS tracking error of each axis within 10 % of the simulation's; the peaks too when every
     period was on time (one stale sample or missed deadline moves a peak, one sample, by millimetres:
@@ -180,7 +180,7 @@ def _skip_if_stopped_before_the_kill(session: Run, line: str) -> None:
                     f"was killed at {KILL_AFTER} s: {line}")
 
 
-@pytest.mark.parametrize("transport", ["shm", "udp"])
+@pytest.mark.parametrize("transport", ["shm", pytest.param("udp", marks=pytest.mark.slow)])
 def test_a_robot_killed_mid_run_trips_within_its_budget_and_the_log_is_saved(compiled, tmp_path,  # noqa: F811
                                                                             transport):
     process, url = _robot(transport, "--watchdog", ROBOT_WATCHDOG)
