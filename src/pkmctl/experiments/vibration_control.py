@@ -477,8 +477,8 @@ def markdown(summary: dict, g_levels) -> str:
                   "removing the bending does not remove; the ceiling is the cut that would leave exactly "
                   "that, in the worst case (an estimate, not a bound: peak-to-peak values do not "
                   "subtract).\n",
-                  "The flexibility-aware LQG's gains, designed at the first stop point and checked at rest "
-                  f"points along the reference: worst closed-loop spectral radius "
+                  "The flexibility-aware LQG's gains, designed where the reference starts and checked at "
+                  "rest points along it: worst closed-loop spectral radius "
                   f"{cd['closed_loop_spectral_radius']:.4f}, worst estimator spectral radius "
                   f"{cd['estimator_spectral_radius']:.4f} (both < 1).\n"]
     for g in g_levels:

@@ -22,7 +22,8 @@ position depends on: :mod:`pkmctl.plant.bending`) and the modal coordinates ``η
 ``η̄`` is the arms' quasi-static deflection under the feedforward torque and the reference's
 acceleration (the η rows of :mod:`pkmctl.plant.bending`'s equations with ``η̈ = η̇ = 0``): at rest it
 is the beams' sag under gravity. ``K`` is the discrete LQ gain (:mod:`pkmctl.control.linear_quadratic`)
-of the zero-order-hold model, linearised at the first stop point of the reference, with Bryson's
+of the zero-order-hold model, linearised where the reference starts (at rest, at a stop point of the
+cycle), with Bryson's
 weights: tip-angle error ``tip_error`` (rad), tip rate ``tip_rate`` (rad/s), deflection
 ``deflection`` (m), deflection rate ``deflection_rate`` (m/s), torque ``torque`` (N·m); a current-loop
 state, if the drives have one, is weighted like the torque and referenced to ``τ_ff``.
@@ -195,7 +196,8 @@ class CompositeControl:
         Standard deviation of the torque disturbance the Kalman filter assumes, N·m per period.
     reference_hz : float
         Bandwidth of a first-order low-pass on the deflection-rate reference ``Δη̄/T_s``, Hz (0: none).
-        It smooths the torque's steps where the reference's jerk jumps (the ends of a quintic move).
+        It smooths the torque's steps where the reference's jerk jumps (the ends of a quintic move);
+        far below 1 Hz it holds the rate reference at 0.
     """
 
     kind = "composite"
@@ -316,9 +318,9 @@ def _check_path(sc, prepared, K, L, C, ctrl) -> dict:
             rho = _spectral_radius(M)
             if not rho < 1.0:
                 what = "closed loop" if part == "closed_loop" else "Kalman filter"
-                raise ScenarioError('vibration.kind = "composite": the gains designed at the first stop '
-                                    f"point leave the {what} unstable at t = {ref.t[k]:.3f} s of the "
-                                    f"reference (spectral radius {rho:.3f}); change the weights or the robot")
+                raise ScenarioError('vibration.kind = "composite": the gains designed where the reference '
+                                    f"starts leave the {what} unstable at t = {ref.t[k]:.3f} s of it "
+                                    f"(spectral radius {rho:.3f}); change the weights or the robot")
             worst[part] = max(worst[part], rho)
     return worst
 
