@@ -72,8 +72,19 @@ def zero_order_hold(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray,
     return M[:n, :n], M[:n, n:]
 
 
-def _spectral_radius(M: np.ndarray) -> float:
+def spectral_radius(M: np.ndarray) -> float:
+    """Largest eigenvalue modulus of ``M`` (0 for an empty matrix); a NaN entry gives NaN."""
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+def regulator_radius(Phi: np.ndarray, Gam: np.ndarray, K: np.ndarray) -> float:
+    """Spectral radius of the regulated loop ``Φ − ΓK``."""
+    return spectral_radius(Phi - Gam @ K)
+
+
+def estimator_radius(Phi: np.ndarray, C: np.ndarray, L: np.ndarray) -> float:
+    """Spectral radius of the filter-form estimator's error dynamics ``(I − LC)Φ``."""
+    return spectral_radius((np.eye(Phi.shape[0]) - L @ C) @ Phi)
 
 
 def lq_gain(Phi: np.ndarray, Gam: np.ndarray, Q: np.ndarray, R: np.ndarray, what: str = "LQ design"
@@ -99,8 +110,8 @@ def lq_gain(Phi: np.ndarray, Gam: np.ndarray, Q: np.ndarray, R: np.ndarray, what
         K = np.linalg.solve(R + Gam.T @ P @ Gam, Gam.T @ P @ Phi)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ScenarioError(f"{what}: the Riccati equation has no stabilising solution ({exc})") from None
-    rho = _spectral_radius(Phi - Gam @ K)
-    if not np.all(np.isfinite(K)) or rho >= 1.0:
+    rho = regulator_radius(Phi, Gam, K)
+    if not np.all(np.isfinite(K)) or not rho < 1.0:
         raise ScenarioError(f"{what}: the closed loop is not stable (spectral radius {rho:.4f})")
     return K
 
@@ -130,7 +141,7 @@ def kalman_gain(Phi: np.ndarray, C: np.ndarray, W: np.ndarray, V: np.ndarray, wh
         L = np.linalg.solve(C @ P @ C.T + V, C @ P).T
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ScenarioError(f"{what}: the Riccati equation has no stabilising solution ({exc})") from None
-    rho = _spectral_radius((np.eye(Phi.shape[0]) - L @ C) @ Phi)
-    if not np.all(np.isfinite(L)) or rho >= 1.0:
+    rho = estimator_radius(Phi, C, L)
+    if not np.all(np.isfinite(L)) or not rho < 1.0:
         raise ScenarioError(f"{what}: the estimator is not stable (spectral radius {rho:.4f})")
     return L

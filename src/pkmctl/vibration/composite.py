@@ -69,7 +69,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from pkmctl.compiler import kernel
-from pkmctl.control.linear_quadratic import kalman_gain, linearise, lq_gain, zero_order_hold
+from pkmctl.control.linear_quadratic import (
+    estimator_radius,
+    kalman_gain,
+    linearise,
+    lq_gain,
+    regulator_radius,
+    zero_order_hold,
+)
 from pkmctl.errors import ScenarioError
 from pkmctl.kernels import VIBRATION_STEP, Component
 from pkmctl.plant.accelerometer import accelerometer_of
@@ -79,9 +86,9 @@ from pkmctl.plant.sensors import EncoderPacked
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
-_H = 18
-"""Header: ``[N, M, R, NX, NK, TS, SUB, TAU_MAX, O_ETA, O_PP, L_PP, O_K, O_L, O_GC, O_GB, O_CTRL,
-O_RANGE, LP]``, ``LP = exp(−2π f_r T_s)`` (0: no low-pass)."""
+_H = 17
+"""Header: ``[N, M, R, NX, NK, TS, SUB, O_ETA, O_PP, L_PP, O_K, O_L, O_GC, O_GB, O_CTRL, O_RANGE, LP]``,
+``LP = exp(−2π f_r T_s)`` (0: no low-pass)."""
 _ENC_FLOOR = 1e-9
 """Smallest encoder noise standard deviation assumed (an ideal sensor), rad."""
 _ADC_BITS = 16
@@ -104,7 +111,7 @@ def _reference(vp, state, ref, n, r, nk, eta, ogc, ogb, octrl, tff, xd, nx, ob, 
             i, l = k // r, k % r
             bar = -(vp[ogc + l] * state[tff + i] + vp[ogb + l] * ref[2 * n + i])
             raw = (bar - state[nx + k]) / Ts if primed else 0.0
-            state[nx + n * r + k] = vp[17] * state[nx + n * r + k] + (1.0 - vp[17]) * raw
+            state[nx + n * r + k] = vp[16] * state[nx + n * r + k] + (1.0 - vp[16]) * raw
             state[xd + j + n * r] = state[nx + n * r + k]
             state[xd + j] = bar
             state[nx + k] = bar
@@ -152,9 +159,9 @@ def composite_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     ``state = [x̂ (nx), η̄ (n r), its filtered rate (n r) | primed, k1..k4, tmp (nx each), y (2n + m),
     τ_ff (n), x_d (nk)]``."""
     n, m, r, nx, nk = int(vp[0]), int(vp[1]), int(vp[2]), int(vp[3]), int(vp[4])
-    Ts, sub, tmax, eta = vp[5], int(vp[6]), vp[7], int(vp[8])
-    opp, lpp, oK, oL, ogc, ogb, octrl, orng = (int(vp[9]), int(vp[10]), int(vp[11]), int(vp[12]),
-                                               int(vp[13]), int(vp[14]), int(vp[15]), int(vp[16]))
+    Ts, sub, eta = vp[5], int(vp[6]), int(vp[7])
+    opp, lpp, oK, oL, ogc, ogb, octrl, orng = (int(vp[8]), int(vp[9]), int(vp[10]), int(vp[11]),
+                                               int(vp[12]), int(vp[13]), int(vp[14]), int(vp[15]))
     pp = vp[opp:opp + lpp]
     ob = nx + 2 * n * r  # the scratch
     k1, y = ob + 1, ob + 1 + 5 * nx
@@ -170,7 +177,7 @@ def composite_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
         t = state[tff + i]
         for j in range(nk):
             t += vp[oK + i * nk + j] * (state[xd + j] - state[int(vp[octrl + j])])
-        tau[i] = min(max(t, -tmax), tmax)
+        tau[i] = t  # the command; the supervisor and the drives limit what is sent
     state[ob] = 1.0
     for j in range(u_aux.shape[0]):
         u_aux[j] = 0.0
@@ -295,10 +302,6 @@ def _measurement_noise(prepared, acc, n: int, m: int) -> np.ndarray:
     return np.array([max(math.sqrt(var), _ENC_FLOOR)] * n + [max(acc.noise_std, adc)] * m)
 
 
-def _spectral_radius(M: np.ndarray) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(M))))
-
-
 def _check_path(sc, prepared, K, L, C, ctrl) -> dict:
     """The spectral radii of the fixed-gain loop and estimator at :data:`_PATH_POINTS` rest points along
     one cycle of the reference (the worst of each).
@@ -310,12 +313,12 @@ def _check_path(sc, prepared, K, L, C, ctrl) -> dict:
     """
     ref, robot, Ts = prepared.reference, prepared.robot, sc.simulation.Ts
     last = max(1, int(np.searchsorted(ref.t, ref.cycle_time)) - 1)
-    c, eye = np.ix_(ctrl, ctrl), np.eye(C.shape[1])
+    c = np.ix_(ctrl, ctrl)
     worst = {"closed_loop": 0.0, "estimator": 0.0}
     for k in np.linspace(0, min(last, ref.t.size - 1), _PATH_POINTS).astype(int):
         Phi, Gam = _discrete_model(plant_of(sc, robot, ref.q[k]), robot, ref.q[k], Ts)
-        for part, M in (("closed_loop", Phi[c] - Gam[ctrl] @ K), ("estimator", (eye - L @ C) @ Phi)):
-            rho = _spectral_radius(M)
+        for part, rho in (("closed_loop", regulator_radius(Phi[c], Gam[ctrl], K)),
+                          ("estimator", estimator_radius(Phi, C, L))):
             if not rho < 1.0:
                 what = "closed loop" if part == "closed_loop" else "Kalman filter"
                 raise ScenarioError('vibration.kind = "composite": the gains designed where the reference '
@@ -368,8 +371,9 @@ def composite_design(kind: CompositeControl, prepared) -> dict:
     arrays = [K.ravel(), L.ravel(), gc, gb, np.asarray(ctrl, dtype=float), np.full(m, acc.range), pp]
     offsets = np.cumsum([_H] + [a.size for a in arrays])
     oK, oL, ogc, ogb, octrl, orng, opp = offsets[:7]
-    head = [n, m, r, nx, len(ctrl), Ts, sc.plant.substeps, sc.plant.tau_max, 2 * n, opp, pp.size, oK, oL, ogc,
-            ogb, octrl, orng, math.exp(-2 * math.pi * kind.reference_hz * Ts) if kind.reference_hz else 0.0]
+    lp = math.exp(-2 * math.pi * kind.reference_hz * Ts) if kind.reference_hz else 0.0
+    head = [n, m, r, nx, len(ctrl), Ts, sc.plant.substeps, 2 * n, opp, pp.size, oK, oL, ogc, ogb, octrl,
+            orng, lp]
     vp = np.concatenate([np.asarray(head, dtype=float), *arrays])
     scratch = 1 + 5 * nx + 3 * n + m + len(ctrl)
     eta0 = plant.state0[2 * n:2 * n + n * r]
