@@ -315,6 +315,22 @@ def _http_server():
     return server
 
 
+def test_a_closed_scheduler_port_is_named_as_such_at_once():
+    pytest.importorskip("distributed")
+    import socket
+
+    from pkmctl.sweep.executors import probe_scheduler
+
+    with socket.socket() as sock:  # a port just freed: nothing listens there
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    from distributed.security import Security
+
+    refused = r"nothing listens at tcp://127\.0\.0\.1:\d+ \(connection refused\)"
+    with pytest.raises(sweep.SetupError, match=refused):
+        probe_scheduler(f"tcp://127.0.0.1:{port}", Security(), timeout=10.0)  # not "no answer in 10 s"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("command", ["sweep", "tune"])
 def test_a_scheduler_address_that_is_not_dask_fails_fast_with_one_line(scenario_file, tmp_path, command):
@@ -433,3 +449,24 @@ def test_a_grid_value_that_is_not_a_number_for_a_numeric_key_is_refused_before_a
     with pytest.raises(ScenarioError, match=r"--grid plant.payload: .* is not a number"):
         check_keys(base, SweepSpec(grids=[("plant.payload", [value, 1.0])]))
     check_keys(base, SweepSpec(grids=[("plant.payload", [0.5, 1.0]), ("observer.kind", ["lead_lag"])]))
+
+
+def test_a_summary_of_one_ok_run_gives_no_nan_spread(tmp_path):
+    spec = sweep.SweepSpec([("trajectory.peak_g", [10.0, 80.0])])  # 80 G diverges: one ok run
+    res = sweep.run_sweep(base_data(), spec, tmp_path / "s")
+    assert (res.total, res.failed, res.started) == (2, 1, "this process")
+    summary = (tmp_path / "s" / "summary.md").read_text()
+    assert "nan" not in summary.lower() and "— (one run)" in summary
+
+
+def test_a_sweep_process_without_numba_threads_forks_warm_workers(tmp_path):
+    """The sweep forks its workers while Numba's thread pool has not started, and says so."""
+    code = ("import sys; from pathlib import Path; from pkmctl import sweep; "
+            "from pkmctl.scenario import load_scenario; "
+            "r = sweep.run_sweep(load_scenario('table4_dm').to_dict(), "
+            "sweep.SweepSpec([('plant.payload', [0.0, 0.5, 1.0])]), Path(sys.argv[1]), workers=2); "
+            "print(r.started, r.failed)")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "s")], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["forked", "0"]

@@ -136,9 +136,42 @@ def batch_throughput(runs: int, mode: str) -> dict:
     periods = runs * PERIODS_PER_RUN
     workers = 1 if mode in ("serial", "prange") else cores  # processes finishing chunks
     return {"mode": mode, "runs": runs, "failed": result.failed, "seconds": elapsed,
-            "periods_per_s": periods / elapsed, "peak_rss_MiB": mem.peak,
+            "workers": result.started, "periods_per_s": periods / elapsed, "peak_rss_MiB": mem.peak,
             "cores_used": 1 if mode == "serial" else (threads if mode == "prange" else cores),
             **steady_rate(marks, t0, t0 + elapsed, workers)}
+
+
+FORKING_FIRST = ("processes", "dask", "serial", "prange")
+"""The order the batch modes run in: those that start worker processes before those that start Numba's
+thread pool, which, with the ``omp`` layer, keeps the process from forking warm workers after it
+(:mod:`pkmctl.sweep.executors`); a user's ``pkmctl sweep --workers N`` forks before any."""
+
+
+def wall_efficiency(batches: list[dict], loop_cost_us: float) -> dict:
+    """The processes mode's wall-clock efficiency, start-up and outputs included, two ways.
+
+    Parameters
+    ----------
+    batches : list of dict
+        :func:`batch_throughput` results of one session.
+    loop_cost_us : float
+        The compiled loop's cost, µs per period.
+
+    Returns
+    -------
+    dict
+        ``of_loop_cost``: periods per second over ``cores / loop cost`` (every run's own Python work,
+        start-up and outputs count against it); ``of_serial``: the speed-up over the serial mode divided
+        by the cores (the usual parallel efficiency). Empty without a processes mode.
+    """
+    by_mode = {b["mode"]: b for b in batches if "skipped" not in b}
+    proc = by_mode.get("processes")
+    if proc is None:
+        return {}
+    out = {"of_loop_cost": proc["periods_per_s"] * 1e-6 * loop_cost_us / proc["cores_used"]}
+    if "serial" in by_mode:
+        out["of_serial"] = by_mode["serial"]["seconds"] / (proc["seconds"] * proc["cores_used"])
+    return out
 
 
 PERIODS_PER_RUN = 2400

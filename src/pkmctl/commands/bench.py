@@ -91,7 +91,7 @@ def bench(
     with console.status("benchmarking the Table 4 DM + HGO closed loop"):
         res = benchmarks.run(repeats=repeats, compile_check=not no_compile)
     res["batch"] = []
-    for mode in batch_modes:
+    for mode in sorted(batch_modes, key=benchmarks.FORKING_FIRST.index):
         if mode == "dask":
             try:
                 import distributed  # noqa: F401
@@ -105,6 +105,7 @@ def bench(
     if res["batch"]:  # the ratios' loop cost: the lower median, before or after the batches
         res["per_period_us_after_batches"] = benchmarks.loop_cost_us(repeats)
         res["loop_cost_us"] = min(res["per_period_us_median"], res["per_period_us_after_batches"])
+        res["wall_efficiency"] = benchmarks.wall_efficiency(res["batch"], res["loop_cost_us"])
     if json_:
         print(json.dumps(res, indent=2))
         return
@@ -133,12 +134,18 @@ def _print_loop(res: dict) -> None:
             say(f"batch {b['mode']}: skipped ({b['skipped']})")
             continue
         say(f"batch {b['mode']}: {b['runs']} Table 4 runs in {b['seconds']:.1f} s = "
-            f"{b['periods_per_s'] / 1e3:.0f} k periods/s, peak RSS {b['peak_rss_MiB']:.0f} MiB")
+            f"{b['periods_per_s'] / 1e3:.0f} k periods/s, peak RSS {b['peak_rss_MiB']:.0f} MiB, workers "
+            f"{b['workers']}")
         if "steady_periods_per_s" in b:
             limit = b["cores_used"] / (1e-6 * res["loop_cost_us"])
             say(f"  once running: {b['steady_periods_per_s'] / 1e3:.0f} k periods/s = "
                 f"{b['steady_periods_per_s'] / limit:.2f} of {b['cores_used']} core(s) / loop cost; "
                 f"start-up {b['start_up_s']:.1f} s, outputs {b['outputs_s']:.1f} s")
+    eff = res.get("wall_efficiency", {})
+    if eff:
+        say(f"processes, wall clock with start-up and outputs: {eff['of_loop_cost']:.2f} of cores / loop cost"
+            + (f"; {eff['of_serial']:.2f} of cores × the serial mode (speed-up / cores)" if "of_serial" in eff
+               else ""))
 
 
 def _check_choices(rt: bool, transports: str, pacing: str, modes: str | None) -> None:

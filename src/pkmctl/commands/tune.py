@@ -3,6 +3,7 @@ optionally over a worst-case set of plant variations, on a scenario with ``--wit
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Annotated
@@ -79,7 +80,7 @@ def tune(
 
 
 def _best(value: float | None) -> str:
-    return "no feasible candidate yet" if value is None else f"best {value:.4g}"
+    return "no feasible candidate yet" if value is None or not math.isfinite(value) else f"best {value:.4g}"
 
 
 def _summary(result, objective: str, out: Path) -> str:
@@ -93,7 +94,9 @@ def _summary(result, objective: str, out: Path) -> str:
     own = (f"{result.baseline_value:.4g} with the scenario's values" if result.baseline_feasible
            else "the scenario's values are infeasible")
     if not result.better:
-        return (f"{objective}: {own}; {result.verdict} ({runs}; best {result.best_value:.4g} at {best}); "
+        found = (f"best {result.best_value:.4g} at {best}" if math.isfinite(result.best_value)
+                 else f"none feasible, the closest at {best}")
+        return (f"{objective}: {own}; {result.verdict} ({runs}; {found}); "
                 f"tuned.toml not written, see {out}/tune.json")
     gain = f", {100 * result.improvement:.1f} % better" if result.improvement is not None else ""
     return (f"{objective}: {own}, {result.best_value:.4g} tuned ({runs}{gain}{held}); best {best}; "

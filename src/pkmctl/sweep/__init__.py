@@ -47,6 +47,8 @@ class SweepResult:
     out: Path
     files: list[Path]
     notes: list[str] = field(default_factory=list)
+    started: str = ""
+    """How the workers started: "this process", "forked" (warm), "loky" (afresh) or "dask"."""
 
 
 def check_size(spec: SweepSpec, base_scenario) -> None:
@@ -161,10 +163,11 @@ def run_sweep(base: dict, spec: SweepSpec, out: Path, *, workers: int = 1, sched
                 progress(finished, len(points))
     finally:
         ex.close()
+    started = getattr(ex, "started", None) or "dask"
     frame = frame_of(list(read_rows(logs, points).values()))
     files = consolidate(frame, spec, base, out)
     failed = int((frame["status"] != "ok").sum())
-    return SweepResult(len(points), len(todo), len(points) - len(todo), failed, out, files, notes)
+    return SweepResult(len(points), len(todo), len(points) - len(todo), failed, out, files, notes, started)
 
 
 def chunk_length(todo: int, ex) -> int:

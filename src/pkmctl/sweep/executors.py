@@ -2,11 +2,13 @@
 
 Local processes are **forked from the sweep's process** on Linux (:func:`fork_pool`): they start
 with every module the sweep has imported and nothing to load but the compiled kernels, where
-processes started afresh (joblib/loky, the fallback elsewhere) spend more than a second each
-importing NumPy, SciPy, Numba and pkmctl before their first run. Forking is safe here because the
-sweep's process has no thread pool that a child would inherit broken: Numba's ``workqueue``
-threading layer (the one pip's Numba ships) is fork-safe, and a process that has started OpenMP's
-is not forked. A local worker watches its parent and exits when the sweep's main process dies
+processes started afresh (joblib/loky, the fallback) spend more than a second each importing
+NumPy, SciPy, Numba and pkmctl before their first run. Forking is safe while the sweep's process
+has no thread pool that a child would inherit broken. Numba's thread pool starts with the first
+threaded batch (or ``numba.set_num_threads``); its ``workqueue`` and ``tbb`` layers are fork-safe,
+but the ``omp`` layer, which Numba picks wherever GNU OpenMP is installed, is not: a process that
+has started it runs its workers with loky (:attr:`LocalExecutor.started` says which).
+A local worker watches its parent and exits when the sweep's main process dies
 (:func:`~pkmctl.sweep.runs.watch_parent`). A Dask scheduler address is checked before use: the
 client connects with a timeout and asks the scheduler for its identity, so an address that is not a
 Dask scheduler (an HTTP server, a closed port, an unroutable host) is refused within
@@ -74,6 +76,7 @@ class LocalExecutor:
     def __init__(self, workers: int = 1):
         self.workers = max(1, int(workers))
         self.writes_logs = True
+        self.started = "this process" if self.workers == 1 else None  # then "forked" or "loky"
         self.max_chunk = 64  # measured: a chunk costs 0.7 ms besides its runs (3 ms each for Table 4)
 
     def map_chunks(self, base: dict, chunks: list, log_dir: str | None, signals_dir: str | None,
@@ -86,6 +89,7 @@ class LocalExecutor:
             return
         me = os.getpid()
         pool = fork_pool(self.workers)
+        self.started = "loky" if pool is None else "forked"
         if pool is None:
             from joblib import Parallel, delayed
 
@@ -164,6 +168,8 @@ def probe_scheduler(address: str, security, timeout: float = CONNECT_TIMEOUT) ->
     """
     from distributed.comm import connect
 
+    _reach(address, timeout)
+
     async def identity():
         comm = await connect(address, timeout=timeout, **security.get_connection_args("client"))
         try:
@@ -185,6 +191,41 @@ def probe_scheduler(address: str, security, timeout: float = CONNECT_TIMEOUT) ->
     if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
         raise SetupError(f"{address} answered, but not as a Dask scheduler")
     return answer
+
+
+def _reach(address: str, timeout: float) -> None:
+    """Open and close a plain TCP connection to ``address``'s host and port, so that a closed port, an
+    unknown host or a silent one is named as such (Dask's own connect retries until its timeout and
+    says only that it timed out).
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://HOST:PORT`` or ``tls://HOST:PORT``, checked by :func:`check_address`.
+    timeout : float
+        Seconds to wait for the connection.
+
+    Raises
+    ------
+    SetupError
+        If nothing listens there, the host is unknown, or nothing answers within ``timeout``.
+    """
+    import socket
+
+    host, _, port = address.partition("://")[2].rpartition(":")
+    host = host.strip("[]")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except ConnectionRefusedError:
+        raise SetupError(f"nothing listens at {address} (connection refused): start `dask scheduler` "
+                         "there, or check the address") from None
+    except socket.gaierror as err:
+        raise SetupError(f"--scheduler {address}: unknown host {host!r} ({err.strerror})") from None
+    except TimeoutError:
+        raise SetupError(f"no answer from {host}:{port} within {timeout:g} s (unroutable, or filtered by "
+                         "a firewall)") from None
+    except OSError as err:
+        raise SetupError(f"cannot reach {address}: {err.strerror or err}") from None
 
 
 def check_address(address: str, tls: TLS | None) -> None:

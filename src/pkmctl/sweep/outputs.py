@@ -76,7 +76,8 @@ def write_summary(frame, spec, path: Path) -> Path:
     for col, label in HEADLINE.items():
         if col in ok and len(ok):
             v = ok[col].astype(float)
-            rows.append([label, f"{v.mean():.4g}", f"{v.std():.4g}", f"{v.min():.4g}", f"{v.max():.4g}"])
+            spread = f"{v.std():.4g}" if len(v) > 1 else "— (one run)"
+            rows.append([label, f"{v.mean():.4g}", spread, f"{v.min():.4g}", f"{v.max():.4g}"])
     if rows:
         lines.append(markdown_table(["metric", "mean", "std", "min", "max"], rows))
     bad = frame[frame["status"] != "ok"].head(10)
