@@ -1,6 +1,7 @@
 """Tuning: the optimiser improves on the scenario's gains and writes a scenario that reproduces it."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -150,3 +151,18 @@ def test_a_tuning_that_cannot_be_is_refused_in_one_line_before_any_run(tmp_path,
     lines = res.stderr.strip().splitlines()
     assert res.returncode == 2 and words in res.stderr and len(lines) == 1, res.stderr
     assert not (tmp_path / "t").exists()
+
+
+def test_a_tuning_where_nothing_is_feasible_says_so_and_never_prints_inf(tmp_path):
+    import dataclasses
+
+    from pkmctl.commands.tune import _best, _summary
+
+    result = tune.tune(_pd(), [tune.parse_param("controller.K_p=50:60")], "measured.rms_mm.x",
+                       constraints=["max_abs_error<=1e-6"], maxiter=1, popsize=2, seed=0)
+    assert not result.better
+    assert "tuned.toml not written" in _summary(result, "measured.rms_mm.x", tmp_path)
+    failed = dataclasses.replace(result, best_value=float("inf"))  # as when every candidate's run failed
+    line = _summary(failed, "measured.rms_mm.x", tmp_path)
+    assert not re.search(r"\binf\b", line) and "none feasible" in line
+    assert _best(float("inf")) == _best(None) == "no feasible candidate yet"

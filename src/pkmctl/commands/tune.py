@@ -95,7 +95,7 @@ def _summary(result, objective: str, out: Path) -> str:
            else "the scenario's values are infeasible")
     if not result.better:
         found = (f"best {result.best_value:.4g} at {best}" if math.isfinite(result.best_value)
-                 else f"none feasible, the closest at {best}")
+                 else f"none feasible; the closest at {best}")
         return (f"{objective}: {own}; {result.verdict} ({runs}; {found}); "
                 f"tuned.toml not written, see {out}/tune.json")
     gain = f", {100 * result.improvement:.1f} % better" if result.improvement is not None else ""
