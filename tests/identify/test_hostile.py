@@ -234,3 +234,7 @@ def test_the_comparison_cycle_fits_every_robot_or_the_text_says_why():
     assert "no comparison: no pick-and-place cycle of 20, 10, 5, 2, 1 G fits the par2's workspace" in \
         none.comparison()
     assert "nan" not in none.comparison().split("(")[1]
+    worse = ExcitationScenario(sc, None, 10 * condition, condition, g)
+    assert "worse conditioned than the 10 G pick-and-place cycle" in worse.worse_than_cycle()
+    assert ExcitationScenario(sc, None, condition / 2, condition, g).worse_than_cycle() == ""
+    assert none.worse_than_cycle() == ""

@@ -117,6 +117,8 @@ def excite(
     say(f"{base.robot.kind}: {result.comparison()}; peaks |q̇| {c.qd_peak:.3g} rad/s, |q̈| {c.qdd_peak:.3g} "
         f"rad/s², |τ| {c.tau_peak:.3g} N·m, cond(J) {c.cond_peak:.3g}; {result.result.seconds:.0f} s; "
         f"wrote {out}")
+    if result.worse_than_cycle():
+        say(f"pkmctl: warning: {result.worse_than_cycle()}")
 
 
 def _excite_limits(data: dict, qd_max, qdd_max, tau_max, cond_max, coulomb, x_min, x_max):

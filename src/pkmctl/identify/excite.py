@@ -65,6 +65,15 @@ class ExcitationScenario:
         return (f"cond(W_s) {self.condition:.4g} (the {self.pick_and_place_g:g} G pick-and-place cycle: "
                 f"{self.pick_and_place_condition:.4g})")
 
+    def worse_than_cycle(self) -> str:
+        """A warning when the design conditions the identification worse than the pick-and-place cycle
+        it is compared with ("" when it does better, or there is no cycle to compare)."""
+        if math.isnan(self.pick_and_place_condition) or self.condition <= self.pick_and_place_condition:
+            return ""
+        return (f"the design is worse conditioned than the {self.pick_and_place_g:g} G pick-and-place cycle "
+                f"({self.condition:.4g} > {self.pick_and_place_condition:.4g}): give more --maxiter, "
+                "--harmonics or a wider box, or identify from the cycle's log")
+
     def to_toml(self) -> str:
         """The scenario file, headed by comments on the design."""
         r, c = self.result, self.result.check
