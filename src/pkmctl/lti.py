@@ -2,7 +2,7 @@
 discretisation (ZOH, Tustin prewarped) and the bilinear map back, frequency responses, the H∞ norm,
 the four-block closed loop, stability margins and modal damping.
 
-The toolbox the piezo loop's H∞ synthesis (:mod:`pkmctl.control.loop_shaping`), the piezo actuator
+The toolbox the piezo loop's H∞ synthesis (:mod:`pkmctl.control.glover_mcfarlane`), the piezo actuator
 (:mod:`pkmctl.plant.piezo`) and the clamped-arm bench (:mod:`pkmctl.plant.clamped_arm`) share. Sign
 convention: **positive feedback**, ``u = K y`` (McFarlane & Glover); systems are continuous
 (``dt = 0``) or discrete (``dt = T_s``). The stability margin is Vinnicombe's

@@ -3,7 +3,42 @@
 import numpy as np
 import pytest
 
-from pkmctl.control import loop_shaping as ls
+from pkmctl.control.anti_windup import (
+    ControllerPacked,
+    anti_windup_gain,
+    controller_offsets,
+    loop_shaping_step,
+    pack_controller,
+    settling_time,
+    simulate_loop,
+)
+from pkmctl.control.coprime_factors import (
+    gamma_min_hankel,
+    ncf_controller,
+    ncf_riccati,
+    normalized_left_coprime,
+)
+from pkmctl.control.glover_mcfarlane import (
+    band_damping,
+    discretise_design,
+    loop_responses,
+    loop_shaping_design,
+    margin_sweep,
+)
+from pkmctl.control.hinf_routes import compare_routes
+from pkmctl.errors import SynthesisError
+from pkmctl.lti import (
+    StateSpace,
+    as_state_space,
+    band_pass_weight,
+    c2d,
+    closed_loop_poles,
+    d2c_bilinear,
+    four_block,
+    hinf_norm,
+    series,
+    stability_margin,
+)
 from pkmctl.plant.piezo import Amplifier, amplifier_step
 from pkmctl.vibration import reduced_model as rm
 
@@ -12,7 +47,7 @@ F_MODE, ZETA_MODE, K_HF = 30.0, 0.02, 0.5  # a 30 Hz mode, ζ = 0.02; 0.5 m/s² 
 AMP = Amplifier(gain=40.0)  # the output range saturates first, at ±5 V in
 
 
-def _plant() -> ls.StateSpace:
+def _plant() -> StateSpace:
     """Amplifier input (V) → platform acceleration (m/s²): the amplifier lag, then ``k s²/Δ``.
 
     States ``[amplifier output about the bias (V), modal displacement, modal velocity]``.
@@ -20,23 +55,23 @@ def _plant() -> ls.StateSpace:
     w, wa, g = 2 * np.pi * F_MODE, 2 * np.pi * AMP.bandwidth_hz, K_HF / AMP.gain
     A = np.array([[-wa, 0, 0], [0, 0, 1], [g, -w * w, -2 * ZETA_MODE * w]])
     B = np.array([[wa * AMP.gain], [0], [0]])
-    return ls.StateSpace(A, B, [[g, -w * w, -2 * ZETA_MODE * w]], [[0.0]])
+    return StateSpace(A, B, [[g, -w * w, -2 * ZETA_MODE * w]], [[0.0]])
 
 
 G = _plant()
-GD = ls.c2d(G, TS, "zoh")
-W1 = ls.band_pass_weight(F_MODE, 2.0, 0.7)  # the recommended weight
-W1D = ls.c2d(W1, TS, "tustin", F_MODE)
+GD = c2d(G, TS, "zoh")
+W1 = band_pass_weight(F_MODE, 2.0, 0.7)  # the recommended weight
+W1D = c2d(W1, TS, "tustin", F_MODE)
 
 
 @pytest.fixture(scope="module")
 def design():
-    return ls.loop_shaping_design(G, W1, None, margin=0.1)
+    return loop_shaping_design(G, W1, None, margin=0.1)
 
 
 @pytest.fixture(scope="module")
 def discrete():
-    return ls.loop_shaping_design(GD, W1D, None, margin=0.1, route="discrete")
+    return loop_shaping_design(GD, W1D, None, margin=0.1, route="discrete")
 
 
 # --- synthesis -------------------------------------------------------------------------------
@@ -49,7 +84,7 @@ def test_continuous_design_stabilises_with_the_guaranteed_margin(design):
 
 
 def test_achieved_margin_tends_to_epsilon_max_with_the_margin():
-    sweep = ls.margin_sweep(G, W1, None, margins=(1e-6, 1e-3, 0.1, 1.0))
+    sweep = margin_sweep(G, W1, None, margins=(1e-6, 1e-3, 0.1, 1.0))
     b, claim, emax = sweep["epsilon_achieved"], sweep["epsilon_claimed"], sweep["epsilon_max"]
     assert np.all(b >= claim * (1 - 1e-9)) and np.all(b <= emax * (1 + 1e-9))
     assert b[0] == pytest.approx(claim[0], rel=1e-6)  # margin 1e-6: b = 1/γ to 1e-6
@@ -58,45 +93,45 @@ def test_achieved_margin_tends_to_epsilon_max_with_the_margin():
 
 
 def test_gamma_min_equals_the_hankel_norm_formula():
-    Gs = ls.series(W1, G)
-    assert ls.ncf_riccati(Gs).gamma_min == pytest.approx(ls.gamma_min_hankel(Gs), rel=1e-8)
-    Gsd = ls.series(W1D, GD)
-    gd = ls.ncf_riccati(Gsd).gamma_min
-    assert gd == pytest.approx(ls.gamma_min_hankel(Gsd), rel=1e-8)
+    Gs = series(W1, G)
+    assert ncf_riccati(Gs).gamma_min == pytest.approx(gamma_min_hankel(Gs), rel=1e-8)
+    Gsd = series(W1D, GD)
+    gd = ncf_riccati(Gsd).gamma_min
+    assert gd == pytest.approx(gamma_min_hankel(Gsd), rel=1e-8)
     # the bilinear map preserves the normalised coprime factors' Hankel norm
-    assert gd == pytest.approx(ls.ncf_riccati(ls.d2c_bilinear(Gsd)).gamma_min, rel=1e-9)
+    assert gd == pytest.approx(ncf_riccati(d2c_bilinear(Gsd)).gamma_min, rel=1e-9)
 
 
 @pytest.mark.parametrize("discrete_time", [False, True])
 def test_coprime_factors_are_normalised(discrete_time):
-    Gs = ls.series(W1D, GD) if discrete_time else ls.series(W1, G)
+    Gs = series(W1D, GD) if discrete_time else series(W1, G)
     f = np.geomspace(0.5, 990.0, 40)
-    NM = ls.normalized_left_coprime(Gs).freqresp(f)
+    NM = normalized_left_coprime(Gs).freqresp(f)
     np.testing.assert_allclose(np.einsum("kij,klj->kil", NM, NM.conj())[:, 0, 0].real, 1.0, atol=1e-9)
     # and G_s = M̃⁻¹Ñ
     np.testing.assert_allclose(NM[:, 0, 0] / NM[:, 0, 1], Gs.freqresp(f)[:, 0, 0], rtol=1e-8)
 
 
 def test_balancing_conditions_the_riccati_equations_without_changing_the_design():
-    raw = ls.loop_shaping_design(G, W1, None, 0.1, balance=False)
-    bal = ls.loop_shaping_design(G, W1, None, 0.1, balance=True)
+    raw = loop_shaping_design(G, W1, None, 0.1, balance=False)
+    bal = loop_shaping_design(G, W1, None, 0.1, balance=True)
     assert bal.gamma_min == pytest.approx(raw.gamma_min, rel=1e-12)
     assert max(r.condition for r in bal.reports) < 1e3
     assert bal.achieved_margin() == pytest.approx(raw.achieved_margin(), rel=1e-9)
 
 
 def test_the_loop_damps_the_mode(discrete):
-    assert ls.band_damping(GD.poles(), 10, 90, TS) == pytest.approx(ZETA_MODE, rel=1e-6)
+    assert band_damping(GD.poles(), 10, 90, TS) == pytest.approx(ZETA_MODE, rel=1e-6)
     poles = discrete.closed_loop_poles()
     assert np.all(np.abs(poles) < 1)
-    assert ls.band_damping(poles, 10, 90, TS) > 10 * ZETA_MODE
+    assert band_damping(poles, 10, 90, TS) > 10 * ZETA_MODE
 
 
 # --- discrete time ---------------------------------------------------------------------------
 
 
 def test_direct_discrete_routes_meet_their_claim(discrete):
-    wplane = ls.loop_shaping_design(GD, W1D, None, 0.1, route="w-plane")
+    wplane = loop_shaping_design(GD, W1D, None, 0.1, route="w-plane")
     assert wplane.gamma_min == pytest.approx(discrete.gamma_min, rel=1e-9)
     for d in (discrete, wplane):
         assert np.all(np.abs(d.closed_loop_poles()) < 1)
@@ -104,7 +139,7 @@ def test_direct_discrete_routes_meet_their_claim(discrete):
 
 
 def test_tustin_discretisation_keeps_the_margin_of_the_recommended_design(design):
-    dd = ls.discretise_design(design, TS, prewarp_hz=F_MODE)
+    dd = discretise_design(design, TS, prewarp_hz=F_MODE)
     assert np.all(np.abs(dd.closed_loop_poles()) < 1)
     assert dd.achieved_margin() == pytest.approx(design.achieved_margin(), rel=0.01)
 
@@ -112,22 +147,22 @@ def test_tustin_discretisation_keeps_the_margin_of_the_recommended_design(design
 def test_tustin_route_loses_the_margin_of_near_optimal_designs():
     # a high-gain weight and a small margin: the continuous claim is not met after Tustin, the
     # direct discrete design meets its own
-    W1_hi = ls.band_pass_weight(F_MODE, 20.0, 0.7)
-    rows = {r.route: r for r in ls.compare_routes(G, W1_hi, None, TS, 0.01, F_MODE, slycot=False)}
+    W1_hi = band_pass_weight(F_MODE, 20.0, 0.7)
+    rows = {r.route: r for r in compare_routes(G, W1_hi, None, TS, 0.01, F_MODE, slycot=False)}
     assert rows["tustin"].shortfall > 0.2
     assert rows["discrete"].shortfall <= 1e-9 and rows["w-plane"].shortfall <= 1e-9
 
 
 def test_bilinear_map_is_inverted_and_warps_frequency_as_tan():
-    Gw = ls.d2c_bilinear(GD)
+    Gw = d2c_bilinear(GD)
     f = np.array([1.0, 30.0, 300.0, 900.0])
-    np.testing.assert_allclose(ls.c2d(Gw, TS, "tustin").freqresp(f), GD.freqresp(f), rtol=1e-10)
+    np.testing.assert_allclose(c2d(Gw, TS, "tustin").freqresp(f), GD.freqresp(f), rtol=1e-10)
     fw = np.tan(np.pi * f * TS) / (np.pi * TS)
     np.testing.assert_allclose(Gw.freqresp(fw), GD.freqresp(f), rtol=1e-10)
 
 
 def test_prewarped_tustin_is_exact_at_the_prewarp_frequency():
-    W1p = ls.c2d(W1, TS, "tustin", prewarp_hz=F_MODE)
+    W1p = c2d(W1, TS, "tustin", prewarp_hz=F_MODE)
     assert W1p.freqresp([F_MODE])[0, 0, 0] == pytest.approx(1.0 * 2.0, rel=1e-10)
 
 
@@ -137,7 +172,7 @@ def test_prewarped_tustin_is_exact_at_the_prewarp_frequency():
 def test_scipy_and_slicot_give_the_same_designs():
     pytest.importorskip("slycot")
     pytest.importorskip("control")
-    rows = ls.compare_routes(G, W1, None, TS, 0.1, F_MODE)
+    rows = compare_routes(G, W1, None, TS, 0.1, F_MODE)
     by = {(r.route, r.solver): r for r in rows}
     assert not [r.error for r in rows if r.error]
     for route, other in (("continuous", "slycot sb10fd"), ("tustin", "slycot sb10fd"),
@@ -154,8 +189,8 @@ def test_hinf_norm_agrees_with_slicot_ab13dd(design, discrete, discrete_time):
     control = pytest.importorskip("control")
     pytest.importorskip("slycot")
     d = discrete if discrete_time else design
-    T = ls.four_block(d.shaped, d.K_inf)
-    ours = ls.hinf_norm(T)[0]
+    T = four_block(d.shaped, d.K_inf)
+    ours = hinf_norm(T)[0]
     theirs = control.linfnorm(control.ss(T.A, T.B, T.C, T.D, T.dt))[0]
     assert ours == pytest.approx(float(theirs), rel=1e-8)
 
@@ -165,7 +200,7 @@ def test_hinf_norm_agrees_with_slicot_ab13dd(design, discrete, discrete_time):
 
 def test_loop_responses_are_consistent(design):
     f = np.geomspace(1, 900, 50)
-    r = ls.loop_responses(design, f)
+    r = loop_responses(design, f)
     L = -design.plant.freqresp(f)[:, 0, 0] * design.K.freqresp(f)[:, 0, 0]
     np.testing.assert_allclose(r["S"][:, 0], np.abs(1 / (1 + L)), rtol=1e-10)
     np.testing.assert_allclose(r["T"][:, 0], np.abs(L / (1 + L)), rtol=1e-10)
@@ -183,7 +218,7 @@ def test_amplifier_saturates_at_its_output_range_and_lags_like_its_model():
     st[:] = 0.0
     assert min(amplifier_step(ap, st, -30.0) for _ in range(40)) == pytest.approx(0.0)
     st[:] = 0.0
-    lin = ls.c2d(AMP.linear(), TS, "zoh")
+    lin = c2d(AMP.linear(), TS, "zoh")
     x, v = np.zeros(1), np.sin(np.arange(50) * 0.3)
     for vk in v:
         x = lin.A @ x + lin.B[:, 0] * vk
@@ -193,10 +228,10 @@ def test_amplifier_saturates_at_its_output_range_and_lags_like_its_model():
 def test_compiled_step_equals_the_state_space_when_unsaturated(discrete):
     K = discrete.K
     for aw in (False, True):
-        cp, st = ls.pack_controller(discrete, 1e6, anti_windup=aw)
+        cp, st = pack_controller(discrete, 1e6, anti_windup=aw)
         x, u = np.zeros(K.n_states), np.zeros(1)
         for yk in np.random.default_rng(0).standard_normal(300):
-            ret = ls.loop_shaping_step(cp, st, np.array([yk]), u)
+            ret = loop_shaping_step(cp, st, np.array([yk]), u)
             expect = (K.C @ x + K.D[:, 0] * yk)[0]
             x = K.A @ x + K.B[:, 0] * yk
             assert u[0] == ret == pytest.approx(expect, rel=1e-12, abs=1e-12)
@@ -205,14 +240,14 @@ def test_compiled_step_equals_the_state_space_when_unsaturated(discrete):
 
 def test_compiled_step_saturates_and_feeds_the_excess_back(discrete):
     K = discrete.K
-    H = ls.anti_windup_gain(discrete)
+    H = anti_windup_gain(discrete)
     y = np.array([50.0])  # m/s²: the raw command is far beyond ±5 V
     for aw in (False, True):
-        cp, st = ls.pack_controller(discrete, AMP.input_limit, H, anti_windup=aw)
+        cp, st = pack_controller(discrete, AMP.input_limit, H, anti_windup=aw)
         x0 = np.random.default_rng(1).standard_normal(K.n_states) * 10
         st[:K.n_states] = x0
         u = np.zeros(1)
-        ls.loop_shaping_step(cp, st, y, u)
+        loop_shaping_step(cp, st, y, u)
         raw = (K.C @ x0 + K.D[:, 0] * y)[0]
         assert abs(raw) > AMP.input_limit and u[0] == pytest.approx(np.sign(raw) * AMP.input_limit)
         expect = K.A @ x0 + K.B[:, 0] * y[0] + (H[:, 0] * (u[0] - raw) if aw else 0.0)
@@ -220,10 +255,10 @@ def test_compiled_step_saturates_and_feeds_the_excess_back(discrete):
 
 
 def test_packed_layout_is_named():
-    K = ls.StateSpace(np.diag([0.5, 0.2]), [[1.0], [2.0]], [[3.0, 4.0]], [[5.0]], TS)
-    cp, st = ls.pack_controller(K, 5.0, H=[[0.1], [0.2]])
-    off = ls.controller_offsets(2, 1, 1)
-    P = ls.ControllerPacked
+    K = StateSpace(np.diag([0.5, 0.2]), [[1.0], [2.0]], [[3.0, 4.0]], [[5.0]], TS)
+    cp, st = pack_controller(K, 5.0, H=[[0.1], [0.2]])
+    off = controller_offsets(2, 1, 1)
+    P = ControllerPacked
     assert (cp[P.N_STATES], cp[P.N_MEAS], cp[P.N_CTRL], cp[P.U_LIMIT], cp[P.ANTI_WINDUP]) == (2, 1, 1, 5, 1)
     np.testing.assert_array_equal(cp[off["A"]:off["B"]], [0.5, 0, 0, 0.2])
     np.testing.assert_array_equal(cp[off["C"]:off["D"]], [3, 4])
@@ -233,17 +268,17 @@ def test_packed_layout_is_named():
 
 def _settling(d, aw, v0=1.0, n=16000):
     """Stop-point vibration: modal velocity v0 (m/s, 188 m/s² of acceleration at 30 Hz)."""
-    cp, st = ls.pack_controller(d, AMP.input_limit, anti_windup=aw)
-    out = ls.simulate_loop(GD, cp, st, n, x0=[0.0, 0.0, v0])
+    cp, st = pack_controller(d, AMP.input_limit, anti_windup=aw)
+    out = simulate_loop(GD, cp, st, n, x0=[0.0, 0.0, v0])
     saturated = np.mean(np.abs(out["u"]) >= AMP.input_limit * (1 - 1e-12))
-    return ls.settling_time(out["y"], TS, 0.02), saturated
+    return settling_time(out["y"], TS, 0.02), saturated
 
 
 def test_anti_windup_removes_the_windup_of_a_resonant_controller():
     # a narrow band-pass weight (ζ_w = 0.05) makes a resonant controller, which winds up when the
     # amplifier saturates: measured by the time the acceleration envelope takes to fall to 2 % of
     # its peak after a stop-point vibration of 188 m/s²
-    d = ls.loop_shaping_design(GD, ls.c2d(ls.band_pass_weight(F_MODE, 2.0, 0.05), TS, "tustin", F_MODE),
+    d = loop_shaping_design(GD, c2d(band_pass_weight(F_MODE, 2.0, 0.05), TS, "tustin", F_MODE),
                                None, 0.1, "discrete")
     t_without, sat = _settling(d, aw=False)
     t_with, _ = _settling(d, aw=True)
@@ -259,17 +294,17 @@ def test_anti_windup_is_harmless_on_the_recommended_design(discrete):
 
 
 def test_model_consistent_gain_needs_a_discrete_route_design(design):
-    with pytest.raises(ls.SynthesisError, match="discrete"):
-        ls.anti_windup_gain(design)
-    with pytest.raises(ls.SynthesisError, match="spectral radius"):
-        ls.anti_windup_gain(ls.loop_shaping_design(GD, W1D, None, 0.1, "discrete"), "hanus")
+    with pytest.raises(SynthesisError, match="discrete"):
+        anti_windup_gain(design)
+    with pytest.raises(SynthesisError, match="spectral radius"):
+        anti_windup_gain(loop_shaping_design(GD, W1D, None, 0.1, "discrete"), "hanus")
 
 
 def test_gamma_below_gamma_min_is_refused():
-    Gs = ls.series(W1, G)
-    ric = ls.ncf_riccati(Gs)
-    with pytest.raises(ls.SynthesisError, match="γ_min"):
-        ls.ncf_controller(Gs, 0.99 * ric.gamma_min, ric)
+    Gs = series(W1, G)
+    ric = ncf_riccati(Gs)
+    with pytest.raises(SynthesisError, match="γ_min"):
+        ncf_controller(Gs, 0.99 * ric.gamma_min, ric)
 
 
 def test_a_design_on_the_identified_model_damps_the_true_plant():
@@ -280,9 +315,9 @@ def test_a_design_on_the_identified_model_damps_the_true_plant():
     y = clean + 0.1 * np.std(clean) * np.random.default_rng(7).standard_normal(u.size)
     fit = rm.identify(u, y, 1 / TS, 1, period=4095 * 4, band_hz=(5, 400), n_real=1, feedthrough=False)
     assert fit.frequencies_hz[0] == pytest.approx(F_MODE, rel=0.01)
-    d = ls.loop_shaping_design(ls.c2d(ls.as_state_space(fit), TS, "zoh"), W1D, None, 0.1, "discrete")
-    poles = ls.closed_loop_poles(GD, d.K)
+    d = loop_shaping_design(c2d(as_state_space(fit), TS, "zoh"), W1D, None, 0.1, "discrete")
+    poles = closed_loop_poles(GD, d.K)
     assert np.all(np.abs(poles) < 1)
-    assert ls.band_damping(poles, 10, 90, TS) > 10 * ZETA_MODE
-    b_true = ls.stability_margin(ls.series(W1D, GD), d.K_inf)
+    assert band_damping(poles, 10, 90, TS) > 10 * ZETA_MODE
+    b_true = stability_margin(series(W1D, GD), d.K_inf)
     assert b_true == pytest.approx(d.achieved_margin(), rel=0.02)

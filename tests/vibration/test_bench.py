@@ -4,8 +4,8 @@ range and in deep saturation, with and without anti-windup."""
 import numpy as np
 import pytest
 
-from pkmctl.control import loop_shaping as ls
 from pkmctl.experiments.piezo_bench import NOMINAL, Variant, paper_bench
+from pkmctl.lti import modal_damping
 from pkmctl.vibration import bench as vb
 
 LINEAR, DEEP = 0.1e-3, 3.2e-3
@@ -77,7 +77,7 @@ def test_deep_in_saturation_this_controller_does_not_wind_up(bench, design):
     """The project's band-pass weight (ζ_w = 0.7) gives a well-damped controller, whose state stays near
     the one the applied voltage would give: with or without anti-windup the saturated loop settles within
     one period of the first mode of each other, and its RMS agrees to 2 %."""
-    assert ls.modal_damping(design.design.K.poles(), bench.Ts)[1].min() > 0.3
+    assert modal_damping(design.design.K.poles(), bench.Ts)[1].min() > 0.3
     m = {aw: vb.metrics(bench, vb.release(bench, DEEP, design, aw)) for aw in (False, True)}
     assert m[True]["saturated_s"] > 0.03  # the first 30 ms and more at the 10 V limit
     assert abs(m[True]["settling_s"] - m[False]["settling_s"]) <= 1.0 / bench.arm.frequencies_hz()[0]
@@ -90,7 +90,7 @@ def test_a_lightly_damped_controller_winds_up_and_anti_windup_restores_it(bench,
     """With a narrow-band weight the controller rings at the mode: without anti-windup, the state it
     built up while saturated keeps driving the patches after the amplifier leaves its limit, and the arm
     settles much later (measured: 100 against 55.5 ms)."""
-    assert ls.modal_damping(narrow.design.K.poles(), bench.Ts)[1].min() < 0.06
+    assert modal_damping(narrow.design.K.poles(), bench.Ts)[1].min() < 0.06
     m = {aw: vb.metrics(bench, vb.release(bench, DEEP, narrow, aw)) for aw in (False, True)}
     assert m[False]["settling_s"] > 1.5 * m[True]["settling_s"]
     linear = {aw: vb.metrics(bench, vb.release(bench, LINEAR, narrow, aw))["settling_s"]

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pkmctl.control import loop_shaping as ls
 from pkmctl.experiments.runs import figure_links
+from pkmctl.lti import modal_damping
 from pkmctl.output import markdown_table, write_csv, write_json
 from pkmctl.plant import piezo
 from pkmctl.plant.accelerometer import Accelerometer
@@ -275,7 +275,7 @@ def bench_summary(bench: vb.Bench, d: vb.BenchDesign) -> dict:
             "fit_relative_error": d.fit.relative_error, "weight_gain_V_per_m_s2": d.weight_gain,
             "epsilon_max": d.design.epsilon_max, "epsilon_claimed": d.design.epsilon_claimed,
             "epsilon_achieved": d.design.achieved_margin(), "on_bench": d.on_bench(bench),
-            "controller_min_damping": float(ls.modal_damping(d.design.K.poles(), bench.Ts)[1].min())}
+            "controller_min_damping": float(modal_damping(d.design.K.poles(), bench.Ts)[1].min())}
 
 
 def study(variant: Variant, amplitudes_mm, keep=(), identified=None) -> dict:

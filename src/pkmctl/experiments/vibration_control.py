@@ -23,12 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pkmctl.control import loop_shaping as ls
+from pkmctl.control.glover_mcfarlane import loop_responses, margin_sweep
+from pkmctl.control.hinf_routes import compare_routes
 from pkmctl.experiments import paper_scenario
 from pkmctl.experiments.runs import figure_links
 from pkmctl.experiments.vibrations import dwell_oscillation
 from pkmctl.figures import legend_below
 from pkmctl.loop import assemble_run, prepare, run_compiled
+from pkmctl.lti import StateSpace, band_pass_weight
 from pkmctl.output import markdown_table, write_json
 from pkmctl.plant.auxiliary import AuxPacked
 from pkmctl.plotting import save_figure, subplots
@@ -114,7 +116,7 @@ def piezo_designs(schedule_points: int = 1, stroke: float | None = None, **kw):
 def stages(designs, kind, nominal, hot=None) -> dict:
     """The compiled stages of the remedies, built once on the nominal run (``hot``: the designs of
     :data:`HIGH_GAIN`)."""
-    from pkmctl.vibration.loop_shaping import stage
+    from pkmctl.vibration.piezo_damping import stage
 
     ep = VIBRATION["end_point"](**END_POINT)
     out = {"piezo H∞, anti-windup": stage(nominal, designs, True, kind.schedule, kind.axis),
@@ -259,7 +261,7 @@ def robustness_cases(built: dict, shaper) -> dict:
 
 def scheduled_case(kind) -> dict:
     """Three designs over a longer segment (the paper's stop points lie between them), interpolated."""
-    from pkmctl.vibration.loop_shaping import stage
+    from pkmctl.vibration.piezo_damping import stage
 
     base = paper_scenario("table4_dm").trajectory.length
     _, designs = piezo_designs(3, stroke=1.3 * base, schedule="interpolated")
@@ -299,9 +301,9 @@ def design_summary(d) -> dict:
 def route_rows(d, kind) -> list[dict]:
     """SciPy against SLICOT on the identified model at 2 kHz, each route's claim against what it achieves."""
     fit = d.identified.fit
-    G = ls.StateSpace(*fit.abcd)
-    W1 = ls.band_pass_weight(d.mode_hz, kind.weight_gain, kind.weight_zeta)
-    rows = ls.compare_routes(G, W1, None, 0.5e-3, kind.margin, d.mode_hz)
+    G = StateSpace(*fit.abcd)
+    W1 = band_pass_weight(d.mode_hz, kind.weight_gain, kind.weight_zeta)
+    rows = compare_routes(G, W1, None, 0.5e-3, kind.margin, d.mode_hz)
     return [{"route": r.route, "solver": r.solver, "stable": r.stable, "gamma_min": r.gamma_min,
              "epsilon_claimed": r.epsilon_claimed, "epsilon_achieved": r.epsilon_achieved,
              "shortfall": None if r.error else r.shortfall, "error": r.error} for r in rows]
@@ -320,7 +322,7 @@ def design_figures(d, kind, out: Path) -> list[Path]:
     fr = rm.frequency_response(idf.u, idf.y, 2000.0, 2046)
     band = (fr.f_hz > 2) & (fr.f_hz < 900)
     f = np.geomspace(2.0, 990.0, 400)
-    resp = ls.loop_responses(d.design, f)
+    resp = loop_responses(d.design, f)
     fig, ax = subplots(1, 3, figsize=(15, 4.4))
     ax[0].loglog(fr.f_hz[band], np.abs(fr.response[band]), ".", ms=2, color="0.6", label="experiment (PRBS)")
     ax[0].loglog(f, np.abs(fit.freqresp(f)), "C0", label=f"fit: {fit.frequencies_hz[0]:.1f} Hz, "
@@ -333,7 +335,7 @@ def design_figures(d, kind, out: Path) -> list[Path]:
                                                          "S": "sensitivity (1 − GK)⁻¹"}[name])
     ax[1].set(xlabel="frequency [Hz]", ylabel="singular value [unit in the legend]",
               title="Loop-shaping design (discrete, 2 kHz)")
-    sweep = ls.margin_sweep(d.design.plant, d.design.W1, None, margins=(0.01, 0.03, 0.1, 0.3, 1.0, 3.0),
+    sweep = margin_sweep(d.design.plant, d.design.W1, None, margins=(0.01, 0.03, 0.1, 0.3, 1.0, 3.0),
                             route="discrete")
     ax[2].semilogx(sweep["margin"], sweep["epsilon_max"], "k--", label="ε_max = 1/γ_min")
     ax[2].semilogx(sweep["margin"], sweep["epsilon_claimed"], "C0o-", label="claimed 1/γ")

@@ -5,7 +5,7 @@ stage (a :class:`~pkmctl.kernels.Component` whose step has the ``VIBRATION_STEP`
 :mod:`pkmctl.kernels`), run after the controller in every period (:func:`pkmctl.period.
 control_period_aux`). ``kind = "none"`` (the default) adds nothing to the loop: the paper's runs.
 ``"loop_shaping"``: piezo damping by H∞ loop shaping on an identified model (section 7.2,
-:mod:`pkmctl.vibration.loop_shaping`);
+:mod:`pkmctl.vibration.piezo_damping`);
 ``"end_point"``: the DM plus feedback of the end-point velocity estimated from the encoders and the
 accelerometer (section 7.3, :mod:`pkmctl.vibration.end_point`);
 ``"composite"``: computed torque plus LQ feedback of the rigid and elastic coordinates, estimated by a
@@ -52,7 +52,7 @@ class NoVibrationControl:
 
 from pkmctl.vibration.composite import CompositeControl  # noqa: E402 (after the no-op)
 from pkmctl.vibration.end_point import EndPointFeedback  # noqa: E402
-from pkmctl.vibration.loop_shaping import LoopShapingDamping  # noqa: E402
+from pkmctl.vibration.piezo_damping import LoopShapingDamping  # noqa: E402
 
 VIBRATION = {c.kind: c for c in (NoVibrationControl, LoopShapingDamping, EndPointFeedback, CompositeControl)}
 """Vibration controllers by ``[vibration] kind``."""

@@ -14,7 +14,7 @@ at 2 kHz. The two inputs of the paper's scheme (Figure 29) make two tests:
   equation of the arm, :meth:`Bench.force_per_rms`).
 
 **The loop** (:func:`bench_loop`, compiled): each period, the accelerometer is read, the
-controller (:func:`pkmctl.control.loop_shaping.loop_shaping_step`, observer-form anti-windup on or
+controller (:func:`pkmctl.control.anti_windup.loop_shaping_step`, observer-form anti-windup on or
 off) gives the amplifier's input, clipped to ±10 V by the amplifier, held for the period; the arm
 advances by its exact zero-order-hold model. No controller: the amplifier stays at its bias.
 
@@ -22,7 +22,7 @@ advances by its exact zero-order-hold model. No controller: the amplifier stays 
 did: a periodic PRBS into the amplifier, the tip accelerometer out, a reduced model (one mode and
 one real pole, strictly proper) fitted in a band around the first mode
 (:func:`pkmctl.vibration.reduced_model.identify`); then the discrete Glover–McFarlane design of the
-robot's piezo loop on it (:func:`pkmctl.vibration.loop_shaping.design_on`), its band-pass weight
+robot's piezo loop on it (:func:`pkmctl.vibration.piezo_damping.design_on`), its band-pass weight
 scaled so that the shaped plant peaks at ``shaped_peak`` at the mode (so the loop, like the
 patches, is specified relative to the measured plant: a stronger patch gets a proportionally lower
 controller gain), verified on its model and, here, on the bench's true model too.
@@ -41,13 +41,16 @@ import numpy as np
 import scipy.linalg as sla
 
 from pkmctl.compiler import kernel
-from pkmctl.control import loop_shaping as ls
+from pkmctl.control.anti_windup import controller_offsets, loop_shaping_step, pack_controller, settling_time
+from pkmctl.control.glover_mcfarlane import LoopShapingDesign
+from pkmctl.errors import SynthesisError
+from pkmctl.lti import StateSpace, closed_loop_poles, modal_damping
 from pkmctl.plant.auxiliary import read_aux
 from pkmctl.plant.clamped_arm import ClampedArm
 from pkmctl.plant.piezo import AmplifierPacked, amplifier_output
 from pkmctl.vibration import reduced_model as rm
 from pkmctl.vibration.identification import Experiment
-from pkmctl.vibration.loop_shaping import checked, design_on, peak_mode_hz
+from pkmctl.vibration.piezo_damping import checked, design_on, peak_mode_hz
 
 __all__ = ["CONTROLLERS", "Bench", "BenchDesign", "bench_loop", "design", "forced", "identify", "metrics",
            "release"]
@@ -86,7 +89,7 @@ def bench_loop(A, Bu, Bw, cy, ctip, x, w, e, aux, ap, cp, cs, active, log):
     ap : ndarray
         The amplifier's packed parameters (:meth:`pkmctl.plant.piezo.Amplifier.packed`).
     cp, cs : ndarray
-        The controller's packed parameters and state (:func:`pkmctl.control.loop_shaping.
+        The controller's packed parameters and state (:func:`pkmctl.control.anti_windup.
         pack_controller`); ``cs`` is advanced.
     active : int
         1: the controller runs; 0: only ``e`` drives the amplifier.
@@ -108,7 +111,7 @@ def bench_loop(A, Bu, Bw, cy, ctip, x, w, e, aux, ap, cp, cs, active, log):
         yk[0] = read_aux(aux, 0, acc)
         u = e[k]
         if active:
-            ls.loop_shaping_step(cp, cs, yk, uk)
+            loop_shaping_step(cp, cs, yk, uk)
             u += uk[0]
         v = min(max(u, -vmax), vmax)
         log[k, 0] = tip
@@ -138,7 +141,7 @@ class Bench:
 
     arm: ClampedArm
     Ts: float = 0.5e-3
-    model: ls.StateSpace = field(init=False, repr=False, compare=False)
+    model: StateSpace = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.Ts) and self.Ts > 0):
@@ -183,7 +186,7 @@ class BenchDesign:
     fit: rm.ModalFit
     u: np.ndarray
     y: np.ndarray
-    design: ls.LoopShapingDesign
+    design: LoopShapingDesign
     weight_gain: float
 
     @property
@@ -195,9 +198,9 @@ class BenchDesign:
         """The loop on the bench's true model (no saturation): stable, spectral radius, and the
         closed-loop frequencies (Hz) and damping ratios of its lightest modes."""
         G = bench.model
-        plant = ls.StateSpace(G.A, G.B[:, :1], G.C[:1], G.D[:1, :1], G.dt)
-        poles = ls.closed_loop_poles(plant, self.design.K)
-        f, z = ls.modal_damping(poles, G.dt)
+        plant = StateSpace(G.A, G.B[:, :1], G.C[:1], G.D[:1, :1], G.dt)
+        poles = closed_loop_poles(plant, self.design.K)
+        f, z = modal_damping(poles, G.dt)
         lowest = np.argsort(z)[:3]
         return {"stable": bool(np.max(np.abs(poles)) < 1.0), "spectral_radius": float(np.max(np.abs(poles))),
                 "modes_hz": f[lowest].tolist(), "damping": z[lowest].tolist()}
@@ -206,8 +209,8 @@ class BenchDesign:
 def _controller(d: BenchDesign | None, anti_windup: bool, amplifier):
     """The packed controller, its state and whether it runs (no loop: an empty controller, not run)."""
     if d is None:
-        return np.zeros(ls.controller_offsets(0, 1, 1)["end"]), np.zeros(1), 0
-    cp, cs = ls.pack_controller(d.design, amplifier.input_limit, anti_windup=anti_windup)
+        return np.zeros(controller_offsets(0, 1, 1)["end"]), np.zeros(1), 0
+    cp, cs = pack_controller(d.design, amplifier.input_limit, anti_windup=anti_windup)
     return cp, cs, 1
 
 
@@ -279,7 +282,7 @@ def design(bench: Bench, shaped_peak: float = SHAPED_PEAK, margin: float = 0.3, 
     d = checked(design_on(fit, bench.Ts, gain, weight_zeta, margin), "on the bench")
     out = BenchDesign(fit, u, y, d, gain)
     if not out.on_bench(bench)["stable"]:
-        raise ls.SynthesisError("the loop-shaping design destabilises the bench's arm (its unmodelled modes)")
+        raise SynthesisError("the loop-shaping design destabilises the bench's arm (its unmodelled modes)")
     return out
 
 
@@ -370,7 +373,7 @@ def metrics(bench: Bench, signals: dict, band: float = 0.05, skip: float = 0.0) 
     Returns
     -------
     dict
-        ``settling_s`` (into the band, :func:`pkmctl.control.loop_shaping.settling_time`; None if still
+        ``settling_s`` (into the band, :func:`pkmctl.control.anti_windup.settling_time`; None if still
         outside it at the end), ``rms_tip_mm`` and ``rms_accel_m_s2`` (after ``skip``),
         ``saturated_s`` (time at the amplifier's input limit), ``saturated_fraction``,
         ``peak_amplifier_V`` (largest output departure from the bias), ``peak_accel_m_s2`` and
@@ -378,7 +381,7 @@ def metrics(bench: Bench, signals: dict, band: float = 0.05, skip: float = 0.0) 
     """
     tip, acc = signals["tip_m"], signals["accelerometer_m_s2"]
     amp, rng = bench.arm.patches.amplifier, bench.arm.accelerometer.range
-    settle = ls.settling_time(tip, bench.Ts, band)
+    settle = settling_time(tip, bench.Ts, band)
     late = signals["t"] >= skip - 1e-12
     saturated = np.abs(signals["amplifier_input_V"]) >= amp.v_in_max * (1 - 1e-12)
     return {"settling_s": settle if settle < tip.size * bench.Ts - 1e-12 else None,

@@ -35,7 +35,7 @@ hold). Three steps:
 The result is a continuous state-space model ``(A, B, C, D)`` in real modal form (one 2×2 block
 ``[[σ, ω_d], [−ω_d, σ]]`` per mode, ``σ = −ζω``, ``ω_d = ω sqrt(1 − ζ²)``) with the identified
 frequencies and damping ratios and the relative error over the band, ready for
-:mod:`pkmctl.control.loop_shaping`. Single input, single output.
+:mod:`pkmctl.control.glover_mcfarlane`. Single input, single output.
 """
 
 from __future__ import annotations

@@ -4,13 +4,13 @@ stage (anti-windup, schedule)."""
 import numpy as np
 import pytest
 
-from pkmctl.control import loop_shaping as ls
+from pkmctl.control.anti_windup import loop_shaping_step, pack_controller, simulate_loop
 from pkmctl.errors import ScenarioError
 from pkmctl.experiments import paper_scenario
 from pkmctl.loop import prepare, simulate
 from pkmctl.vibration import VIBRATION
 from pkmctl.vibration import reduced_model as rm
-from pkmctl.vibration.loop_shaping import loop_shaping_stage_step, stage
+from pkmctl.vibration.piezo_damping import loop_shaping_stage_step, stage
 
 BENT = ["plant.bending_hz=40", "plant.substeps=4", "plant.piezo=true", "sensor.accelerometer=true"]
 
@@ -44,7 +44,7 @@ def test_the_design_is_stable_in_discrete_time_and_achieves_its_claimed_margin(d
 
 def test_the_stage_runs_the_packed_controller_along_the_input_direction(nominal, designs):
     comp = stage(nominal, designs, True, "nearest", 0)
-    cp, st = ls.pack_controller(designs[0].design, 10.0, anti_windup=True)
+    cp, st = pack_controller(designs[0].design, 10.0, anti_windup=True)
     state = comp.state0.copy()
     ref = nominal.reference.rows()[0].copy()
     q = designs[0].identified.q
@@ -56,7 +56,7 @@ def test_the_stage_runs_the_packed_controller_along_the_input_direction(nominal,
         loop_shaping_stage_step(nominal.robot.packed(), comp.params, state, q, np.zeros(2), y_aux, ref,
                                 np.zeros(2), tau, u_aux)
         u = np.zeros(1)
-        ls.loop_shaping_step(cp, st, np.array([y[0]]), u)
+        loop_shaping_step(cp, st, np.array([y[0]]), u)
         np.testing.assert_allclose(u_aux, designs[0].identified.direction * u[0], atol=1e-9)
     assert np.all(tau == 0.0)
 
@@ -86,8 +86,8 @@ def test_anti_windup_helps_when_the_amplifier_saturates(nominal):
     x0 = np.linalg.pinv(G.C) @ np.array([300.0])  # 300 m/s² of ringing at the stop
     ends = {}
     for aw in (True, False):
-        cp, st = ls.pack_controller(d, 10.0, anti_windup=aw)
-        out = ls.simulate_loop(G, cp, st, 600, x0=x0)
+        cp, st = pack_controller(d, 10.0, anti_windup=aw)
+        out = simulate_loop(G, cp, st, 600, x0=x0)
         ends[aw] = (np.mean(np.abs(out["u"]) >= 10.0 * (1 - 1e-12)), np.abs(out["y"][300:]).max())
     assert ends[True][0] > 0.02  # it does saturate
     assert ends[True][1] < ends[False][1]

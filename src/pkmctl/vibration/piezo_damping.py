@@ -10,19 +10,19 @@ r"""``[vibration] kind = "loop_shaping"``: piezo active damping by Glover–McFa
    amplifiers, the accelerometer reading on the motion axis ``a`` out; a modal model with
    ``fit_modes`` modes is fitted in ``fit_band_hz`` (:func:`pkmctl.vibration.reduced_model.identify`).
 2. The model is sampled with a zero-order hold at ``T_s`` and shaped by ``W_1`` = the band-pass of
-   :func:`pkmctl.control.loop_shaping.band_pass_weight` at the identified mode, gain
+   :func:`pkmctl.lti.band_pass_weight` at the identified mode, gain
    ``weight_gain`` V/(m/s²), Tustin-prewarped there; the central controller of the **direct
    discrete** route is synthesised at ``γ = (1 + margin) γ_min`` (discrete Riccati equations,
    McFarlane & Glover 1992, IEEE TAC 37(6); Gu, Petkov & Konstantinov 2005, ch. 9 —
-   :func:`pkmctl.control.loop_shaping.loop_shaping_design`).
+   :func:`pkmctl.control.glover_mcfarlane.loop_shaping_design`).
 3. Verification in discrete time on the identified model: the closed-loop poles inside the unit
    circle and the achieved margin ``b(G_s, K_∞) ≥ 1/γ`` (its claim); a design that fails either is
-   refused (:class:`~pkmctl.control.loop_shaping.SynthesisError`).
+   refused (:class:`~pkmctl.errors.SynthesisError`).
 
 **Run** (compiled, :func:`loop_shaping_stage_step`): the measurement is the accelerometer's reading
 on axis ``a`` less the reference's specific force there, ``y = f_a − (Ẍ_d,a − g_a)``: what the
 motion does not explain (the vibration). Each design's controller runs
-(:func:`pkmctl.control.loop_shaping.loop_shaping_step`): ``u = C_k x + D_k y`` clipped to the
+(:func:`pkmctl.control.anti_windup.loop_shaping_step`): ``u = C_k x + D_k y`` clipped to the
 amplifier's input limit and, with ``anti_windup = true``, the observer form
 ``x⁺ = A_k x + B_k y + H (sat(u) − u)`` with the model-consistent ``H`` (Åström & Wittenmark 1997,
 ch. 9); without it the state ignores the saturation. The voltage ``v = Σ w_i u_i`` is sent along
@@ -38,9 +38,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pkmctl.compiler import kernel
-from pkmctl.control import loop_shaping as ls
-from pkmctl.errors import ScenarioError
+from pkmctl.control.anti_windup import loop_shaping_step, pack_controller
+from pkmctl.control.glover_mcfarlane import LoopShapingDesign, loop_shaping_design
+from pkmctl.errors import ScenarioError, SynthesisError
 from pkmctl.kernels import VIBRATION_STEP, Component
+from pkmctl.lti import StateSpace, band_pass_weight, c2d
 from pkmctl.plant.accelerometer import plane_gravity
 from pkmctl.plant.bending import piezo_of
 from pkmctl.schema import param, validate
@@ -83,7 +85,7 @@ def loop_shaping_stage_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau,
     for i in range(nd):
         o = base + i * (lst + 2)
         state[o + lst] = y
-        ls.loop_shaping_step(vp[oc + i * lc:oc + (i + 1) * lc], state[o:o + lst], state[o + lst:o + lst + 1],
+        loop_shaping_step(vp[oc + i * lc:oc + (i + 1) * lc], state[o:o + lst], state[o + lst:o + lst + 1],
                              state[o + lst + 1:o + lst + 2])
         w = state[1 + i]
         v += w * state[o + lst + 1]
@@ -105,7 +107,7 @@ class Design:
     """
 
     identified: Identified
-    design: ls.LoopShapingDesign
+    design: LoopShapingDesign
 
     @property
     def mode_hz(self) -> float:
@@ -128,7 +130,7 @@ def peak_mode_hz(fit) -> float:
     return float(fit.frequencies_hz[np.argmax(np.abs(fit.freqresp(fit.frequencies_hz)))])
 
 
-def design_on(fit, Ts: float, weight_gain: float, weight_zeta: float, margin: float) -> ls.LoopShapingDesign:
+def design_on(fit, Ts: float, weight_gain: float, weight_zeta: float, margin: float) -> LoopShapingDesign:
     """The discrete Glover–McFarlane design on an identified model (module docstring, step 2).
 
     Parameters
@@ -145,12 +147,12 @@ def design_on(fit, Ts: float, weight_gain: float, weight_zeta: float, margin: fl
         ``γ = (1 + margin) γ_min``.
     """
     f_mode = peak_mode_hz(fit)
-    G = ls.c2d(ls.StateSpace(*fit.abcd), Ts, "zoh")
-    W1 = ls.c2d(ls.band_pass_weight(f_mode, weight_gain, weight_zeta), Ts, "tustin", f_mode)
-    return ls.loop_shaping_design(G, W1, None, margin, route="discrete")
+    G = c2d(StateSpace(*fit.abcd), Ts, "zoh")
+    W1 = c2d(band_pass_weight(f_mode, weight_gain, weight_zeta), Ts, "tustin", f_mode)
+    return loop_shaping_design(G, W1, None, margin, route="discrete")
 
 
-def verification(design: ls.LoopShapingDesign) -> dict:
+def verification(design: LoopShapingDesign) -> dict:
     """``{"stable", "epsilon_max", "epsilon_claimed", "epsilon_achieved"}`` of a discrete design on its model.
 
     Parameters
@@ -163,7 +165,7 @@ def verification(design: ls.LoopShapingDesign) -> dict:
             "epsilon_achieved": design.achieved_margin()}
 
 
-def checked(design: ls.LoopShapingDesign, where: str) -> ls.LoopShapingDesign:
+def checked(design: LoopShapingDesign, where: str) -> LoopShapingDesign:
     """``design`` if it is stable on its model and achieves its claimed margin, else refused.
 
     Parameters
@@ -180,7 +182,7 @@ def checked(design: ls.LoopShapingDesign, where: str) -> ls.LoopShapingDesign:
     """
     check = verification(design)
     if not check["stable"] or check["epsilon_achieved"] < check["epsilon_claimed"] * (1 - 1e-6):
-        raise ls.SynthesisError(f"the loop-shaping design {where} fails its discrete verification: {check}")
+        raise SynthesisError(f"the loop-shaping design {where} fails its discrete verification: {check}")
     return design
 
 
@@ -297,10 +299,10 @@ def stage(prepared, designs: list[Design], anti_windup: bool, schedule: str, axi
     """The compiled stage of ``designs`` on the run ``prepared`` (its amplifier, its reference layout)."""
     amp = piezo_of(prepared.scenario.plant).amplifier
     n, m = prepared.n, len(prepared.robot.axes)
-    packed = [ls.pack_controller(d.design, amp.input_limit, anti_windup=anti_windup) for d in designs]
+    packed = [pack_controller(d.design, amp.input_limit, anti_windup=anti_windup) for d in designs]
     lc, lst = packed[0][0].size, packed[0][1].size
     if any(cp.size != lc for cp, _ in packed):
-        raise ls.SynthesisError("the scheduled designs must have the same order")
+        raise SynthesisError("the scheduled designs must have the same order")
     vert = prepared.robot.vertical_axis
     g = plane_gravity(prepared.robot)
     f0 = -g if axis == vert else 0.0
