@@ -8,7 +8,7 @@ import pytest
 
 from pkmctl.identify.checks import FIT_ERROR_MAX, TORQUE_SHARE_MAX, Z95, plausibility
 from pkmctl.identify.hac import hac_covariance, newey_west_lags
-from pkmctl.identify.idim import CrossValidation
+from pkmctl.identify.identification import CrossValidation
 from tests.identify.test_idim import reference_identification
 
 

@@ -4,6 +4,7 @@
 robot; :func:`optimize_excitation` designs the trajectory that makes them informative.
 """
 
+from pkmctl.errors import IdentificationError
 from pkmctl.identify.excitation import (
     ConstraintCheck,
     ExcitationError,
@@ -15,24 +16,17 @@ from pkmctl.identify.excitation import (
     optimize_excitation,
     prior_scale,
 )
-from pkmctl.identify.idim import (
-    CrossValidation,
-    FilterSettings,
-    Identification,
-    IdentificationError,
+from pkmctl.identify.filtering import (
     align_torque,
-    check_rank,
-    check_settings,
-    extended_regressor,
     filter_settings,
-    identify,
     joint_derivatives,
-    observation_matrix,
     parallel_filter,
-    parameter_names,
-    prediction_error,
     trajectory_bandwidth,
 )
+from pkmctl.identify.identification import CrossValidation, Identification, prediction_error
+from pkmctl.identify.idim import identify
+from pkmctl.identify.regressor import check_rank, extended_regressor, observation_matrix, parameter_names
+from pkmctl.identify.settings import FilterSettings, check_settings
 
 __all__ = [
     "ConstraintCheck", "CrossValidation", "ExcitationError", "ExcitationLimits", "ExcitationResult",

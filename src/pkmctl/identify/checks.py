@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pkmctl.identify.idim import UNITS
+from pkmctl.identify.regressor import UNITS
 
 __all__ = ["FIT_ERROR_MAX", "NON_NEGATIVE", "POSITIVE", "TORQUE_SHARE_MAX", "Z95", "Plausibility",
            "plausibility"]

@@ -16,7 +16,7 @@ and ends at rest and can be tracked from a standstill at ``q0``.
 Criterion (Gautier & Khalil 1992, "Exciting trajectories for the identification of base inertial
 parameters of robots", Int. J. Robotics Research 11(4); Presse & Gautier 1993): the condition
 number of the observation matrix ``W`` stacked from samples of one period, with the robot's
-regressor and a Coulomb column per motor (:func:`pkmctl.identify.idim.observation_matrix`). The
+regressor and a Coulomb column per motor (:func:`pkmctl.identify.regressor.observation_matrix`). The
 columns are scaled by a priori parameter magnitudes, ``W_s = W diag(|θ_prior|)``: each scaled column is
 then the torque its parameter contributes, and since ``σ_θi/|θ_i| = σ √[(W_sᵀW_s)⁻¹]_ii``, a small
 ``cond(W_s)`` under a bounded torque makes every parameter's relative standard deviation small,
@@ -42,7 +42,7 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from pkmctl.errors import ExcitationError, KinematicsError
-from pkmctl.identify.idim import extended_regressor, observation_matrix
+from pkmctl.identify.regressor import extended_regressor, observation_matrix
 from pkmctl.trajectory.fourier import FourierTrajectory, task_reference_batch
 
 MIN_BOX = 0.01

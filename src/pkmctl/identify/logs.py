@@ -28,20 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
+from pkmctl.errors import IdentificationError
 from pkmctl.identify.checks import Plausibility, plausibility
-from pkmctl.identify.idim import (
-    UNITS,
-    CrossValidation,
-    FilterSettings,
-    Identification,
-    IdentificationError,
-    check_inputs,
-    check_settings,
-    filter_settings,
-    identify,
-    parameter_names,
-    prediction_error,
-)
+from pkmctl.identify.filtering import filter_settings
+from pkmctl.identify.identification import CrossValidation, Identification, prediction_error
+from pkmctl.identify.idim import identify
+from pkmctl.identify.observations import check_inputs
+from pkmctl.identify.regressor import UNITS, parameter_names
+from pkmctl.identify.settings import FilterSettings, check_settings
 
 
 @dataclass(frozen=True, eq=False)
