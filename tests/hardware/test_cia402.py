@@ -10,8 +10,6 @@ from pkmctl.hardware.cia402 import (
     CONTROLWORDS,
     CSP,
     CST,
-    DEFAULT_RX,
-    ERROR_CODE,
     INT16_MAX,
     INT32_MAX,
     INT32_MIN,
@@ -20,21 +18,20 @@ from pkmctl.hardware.cia402 import (
     Command,
     Event,
     Index,
-    PdoEntry,
-    PdoMapping,
     PositionUnwrapper,
     SdoAbortError,
-    SimulatedDrive,
     State,
     decode_state,
     decode_statusword,
-    next_controlword,
     permille_of,
     permille_to_torque,
     torque_to_permille,
     wrap_int32,
 )
+from pkmctl.hardware.drive import SimulatedDrive
 from pkmctl.hardware.interface import DriveConfig, HardwareError
+from pkmctl.hardware.pdo import DEFAULT_RX, ERROR_CODE, PdoEntry, PdoMapping
+from pkmctl.hardware.sequencer import next_controlword
 
 S = State
 NRTSO, SOD, RTSO, SO, OE, QSA, FRA, F = (S.NOT_READY_TO_SWITCH_ON, S.SWITCH_ON_DISABLED, S.READY_TO_SWITCH_ON,

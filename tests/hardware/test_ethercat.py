@@ -9,17 +9,14 @@ import pytest
 
 from pkmctl.hardware.cia402 import (
     CSP,
-    ERROR_CODE,
     INT32_MAX,
     DriveStateError,
-    PdoEntry,
-    PdoMapping,
     SdoAbortError,
-    SimulatedDrive,
     State,
     permille_to_torque,
     torque_to_permille,
 )
+from pkmctl.hardware.drive import SimulatedDrive
 from pkmctl.hardware.ethercat import (
     PYSOEM_MISSING,
     EtherCATRobot,
@@ -29,6 +26,7 @@ from pkmctl.hardware.ethercat import (
     parse_url,
 )
 from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareError, HardwareInterface
+from pkmctl.hardware.pdo import ERROR_CODE, PdoEntry, PdoMapping
 
 OE, SOD = State.OPERATION_ENABLED, State.SWITCH_ON_DISABLED
 DRIVES = [DriveConfig(), DriveConfig(direction=-1),

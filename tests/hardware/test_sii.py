@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pkmctl.hardware.cia402 import PdoMapping
+from pkmctl.hardware.pdo import PdoMapping
 from pkmctl.hardware.sii import COE_COMPLETE_ACCESS, SiiConfig, build, crc8, parse, read_string
 
 

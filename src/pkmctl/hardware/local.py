@@ -20,53 +20,61 @@ from __future__ import annotations
 import numpy as np
 
 from pkmctl.hardware.brake import DriveBrake, moving, rate_entries
-from pkmctl.hardware.cia402 import WORKSPACE_FAULT, Event, State, event_transition
+from pkmctl.hardware.cia402 import CONTROLWORDS, WORKSPACE_FAULT, Command, Event, State, event_transition
 from pkmctl.hardware.drive import VirtualDrive
-from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareError
+from pkmctl.hardware.interface import Capabilities, Feedback, HardwareError, HardwareInterface
+from pkmctl.hardware.sequencer import Sequencer
 from pkmctl.plant.sensors import read_counts, seed_encoder
 
+ENABLE_ATTEMPTS = 16
+"""Periods the simulated drives get to reach *operation enabled* (they need three)."""
 
-class SimulatedRobot:
+
+class SimulatedRobot(HardwareInterface):
     """What the robots simulated in this process share (:class:`LocalRobot`, and MuJoCo's
     :class:`~pkmctl.hardware.mujoco.MujocoRobot`): a :class:`~pkmctl.hardware.drive.VirtualDrive` per
     motor driven through the CiA 402 sequence, the actuator's saturation and delay buffer, the
     drives' own brake (:class:`~pkmctl.hardware.brake.DriveBrake`: drives that stop applying torque
     while the robot moves brake it to standstill, then the mechanical brakes hold it) and the
-    feedback's bookkeeping. A subclass sets ``n_joints``, ``period``, ``_drive``, ``_buffer``,
-    ``_tau_max``, ``_k``, ``_stats``, ``_broken`` and ``_brake``, reads its encoders, steps its plant,
-    and gives its true rates (:meth:`_true_rates`) and a way to hold it still (:meth:`_hold_still`)."""
+    feedback's bookkeeping. A subclass sets ``_drive``, ``_buffer``, ``_tau_max``, ``_k``,
+    ``_broken`` and ``_brake``, reads its encoders (:meth:`on_read`), steps its plant
+    (:meth:`on_write`), and gives its true rates (:meth:`_true_rates`) and a way to hold it still
+    (:meth:`_hold_still`). Nothing to connect to: configuring it does nothing.
 
-    label = "simulated robot"
-    """The robot's name in messages."""
+    Parameters
+    ----------
+    info : HardwareInfo
+        The drives, the period and the scenario.
+    """
 
-    halting = False
-    """Whether a category 0 stop was asked (:meth:`quick_stop`)."""
+    capabilities = Capabilities(paced=False, true_state=True)
+    where = "the simulated robot"
 
-    def configure(self) -> None:
-        """Nothing to connect to; the robot is ready."""
+    def __init__(self, info):
+        info = self.info_of(info)
+        if info.scenario is None:
+            raise HardwareError(f"{self.where} simulates a scenario: build it from the scenario or from "
+                                "HardwareInfo.of(scenario)")
+        super().__init__(info)
+        self._stats["periods"] = 0
 
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Enable every drive through the CiA 402 sequence, one period per controlword."""
-        from pkmctl.hardware.cia402 import State, decode_state, next_controlword
-
-        previous = [0] * self.n_joints
-        for _ in range(16):
-            if all(d.enabled for d in self._drive):
+        sequencer = Sequencer(self.n_joints, State.OPERATION_ENABLED, self.where,
+                              lambda i: f"drive {i} is {self._drive[i].state.label}")
+        for _ in range(ENABLE_ATTEMPTS):
+            states = [d.state for d in self._drive]
+            if sequencer.settled(states):
                 return
-            for i, d in enumerate(self._drive):
-                previous[i] = next_controlword(
-                    decode_state(d.statusword), State.OPERATION_ENABLED, previous[i]
-                )
-                d.command(previous[i])
-        raise HardwareError(f"the {self.label}'s drives did not reach operation enabled")
+            for d, cw in zip(self._drive, sequencer.controlwords(states), strict=True):
+                d.command(cw)
+        raise sequencer.timeout_error([d.state for d in self._drive], ENABLE_ATTEMPTS * self.period)
 
     def quick_stop(self) -> None:
         """Category 0: the quick-stop controlword to every drive; they brake the robot by themselves."""
-        from pkmctl.hardware.shm import QUICK_STOP
-
-        self.halting = True
+        super().quick_stop()
         for d in self._drive:
-            d.command(QUICK_STOP)
+            d.command(CONTROLWORDS[Command.QUICK_STOP])
 
     def _publish(self, feedback: Feedback) -> bool:
         """Complete ``feedback`` (whose counts are read) with the drives' status and the period."""
@@ -81,7 +89,6 @@ class SimulatedRobot:
         """Saturate ``torque`` (joint N·m) into the delay buffer and count the period; the torque to
         apply now: the delayed command while every drive is enabled, the drives' brake while they
         brake, or None when the brakes hold the robot (drives off at rest, or a broken robot)."""
-        self._stats["writes"] += 1
         enabled = all(d.enabled for d in self._drive) and not self._broken
         slot = self._k % self._buffer.shape[0]
         for i in range(self.n_joints):
@@ -121,18 +128,10 @@ class SimulatedRobot:
             for d in self._drive:
                 d.fault(WORKSPACE_FAULT)
 
-    def deactivate(self) -> None:
+    def on_deactivate(self) -> None:
         """Torque off: every drive to *switch on disabled* (the brakes hold the robot)."""
-        self.halting = False
         for d in self._drive:
-            d.command(0x00)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def statistics(self) -> dict:
-        """Periods run and writes received (and what the subclass adds)."""
-        return dict(self._stats)
+            d.command(CONTROLWORDS[Command.DISABLE_VOLTAGE])
 
 
 class LocalRobot(SimulatedRobot):
@@ -140,8 +139,9 @@ class LocalRobot(SimulatedRobot):
 
     Parameters
     ----------
-    scenario : Scenario
-        The plant, sensor and actuator come from its ``[robot]``, ``[plant]`` and ``[sensor]``.
+    info : HardwareInfo or Scenario
+        The scenario (or a :class:`~pkmctl.hardware.interface.HardwareInfo` that carries it): the
+        plant, sensor and actuator come from its ``[robot]``, ``[plant]`` and ``[sensor]``.
     q_start : array_like, optional
         Joint angles the robot starts at, at rest (rad); by default the reference's start, as in a
         simulation.
@@ -150,11 +150,15 @@ class LocalRobot(SimulatedRobot):
         operator's Ctrl-C mid-motion); the plant's stepping is the same either way.
     """
 
-    label = "local robot"
+    where = "the local robot"
 
-    def __init__(self, scenario, q_start=None, paced: bool = False):
-        self.paced = paced
+    def __init__(self, info, *, q_start=None, paced: bool = False):
+        super().__init__(info)
+        if paced:
+            self.capabilities = Capabilities(paced=True, true_state=True)
         from pkmctl.loop import bind_deriv, command_delay, prepare
+
+        scenario = self.info.scenario
 
         if not scenario.sensor.quantize:
             raise HardwareError("a robot reports encoder counts: the runtime needs sensor.quantize = true")
@@ -166,13 +170,7 @@ class LocalRobot(SimulatedRobot):
             truth = prepared.robot.with_payload(scenario.plant.payload)
             plant = PLANTS[scenario.plant.model](truth, np.asarray(q_start, dtype=float), scenario.plant)
         self.plant = plant
-        self.n_joints = prepared.n
-        self.period = scenario.simulation.Ts
         self.command_delay = command_delay(scenario)
-        self.drives = [
-            DriveConfig(scenario.sensor.counts_per_rev, scenario.robot.gear_ratio)
-            for _ in range(self.n_joints)
-        ]
         self._encoder = prepared.encoder
         self._compute_delay = scenario.plant.compute_delay
         self._previous = np.zeros(self.n_joints)
@@ -188,16 +186,15 @@ class LocalRobot(SimulatedRobot):
         self._brake = DriveBrake(truth, self._tau_max, self.period)
         self._k = 0
         self._broken = 0
-        self._stats = {"periods": 0, "writes": 0}
         seed_encoder(self._encoder)
 
-    def read(self, feedback: Feedback) -> bool:
+    def on_read(self, feedback: Feedback) -> bool:
         """The encoder counts of the plant now (always fresh)."""
         self.plant.sense(self.plant.params, self._x, self._y)
         read_counts(self._encoder, self._y, feedback.counts)
         return self._publish(feedback)
 
-    def write(self, torque: np.ndarray) -> None:
+    def on_write(self, torque: np.ndarray) -> None:
         """Apply ``torque`` (joint N·m) after the delay and step the plant over one period."""
         from pkmctl.loop import step_plant
 

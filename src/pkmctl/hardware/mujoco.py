@@ -28,8 +28,9 @@ class MujocoRobot(SimulatedRobot):
 
     Parameters
     ----------
-    scenario : Scenario
-        Its ``[robot]`` (with ``plant.payload``), ``[plant]``, ``[sensor]`` and ``[simulation]``; the
+    info : HardwareInfo or Scenario
+        The scenario (or a :class:`~pkmctl.hardware.interface.HardwareInfo` that carries it): its
+        ``[robot]`` (with ``plant.payload``), ``[plant]``, ``[sensor]`` and ``[simulation]``; the
         drives must be ideal (MuJoCo models the rigid robot, not the actuation imperfections).
     q_start : array_like, optional
         Joint angles the robot starts at, at rest, rad; by default the reference's start.
@@ -51,18 +52,19 @@ class MujocoRobot(SimulatedRobot):
     closure_limit = 1e-3
     """Closure error (m) beyond which the robot is considered broken (its drives fault)."""
 
-    label = "MuJoCo robot"
+    where = "the MuJoCo robot"
 
-    def __init__(self, scenario, q_start=None, substeps: int = 5,
+    def __init__(self, info, *, q_start=None, substeps: int = 5,
                  solref_timeconst: float = DEFAULT_TIMECONST, **options):
         from pkmctl.hardware.brake import DriveBrake
         from pkmctl.hardware.drive import VirtualDrive
-        from pkmctl.hardware.interface import DriveConfig, HardwareError
+        from pkmctl.hardware.interface import HardwareError
         from pkmctl.plant.actuation import actuation_block, lag_states
         from pkmctl.plant.sensors import Encoder, seed_encoder
         from pkmctl.trajectory import sample_reference
 
-        self.paced = False
+        super().__init__(info)
+        scenario = self.info.scenario
         pc, s = scenario.plant, scenario.sensor
         if not s.quantize:
             raise HardwareError("a robot reports encoder counts: the runtime needs sensor.quantize = true")
@@ -75,14 +77,12 @@ class MujocoRobot(SimulatedRobot):
                                 "torque_constant_error, torque_offset and current_loop_hz at their defaults")
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        self.period = Ts = scenario.simulation.Ts
+        Ts = self.period
         if q_start is None:
             q_start = sample_reference(scenario.trajectory, robot, Ts).q[0]
         truth = robot.with_payload(pc.payload)
         self.plant = mujoco_model(truth, Ts / substeps, solref_timeconst, **options)
         self.plant.set_state(np.asarray(q_start, dtype=float))
-        self.n_joints = n
-        self.drives = [DriveConfig(s.counts_per_rev, scenario.robot.gear_ratio) for _ in range(n)]
         encoder = Encoder(s.counts_per_rev, scenario.robot.gear_ratio, s.quantize, s.noise_counts,
                           s.interpolation_counts, s.seed)
         self._encoder = encoder.packed()
@@ -97,17 +97,17 @@ class MujocoRobot(SimulatedRobot):
         self.command_delay = int(pc.delay_samples) + (1 if pc.compute_delay > 0 else 0)
         self._k = 0
         self._broken = False
-        self._stats = {"periods": 0, "writes": 0, "max_closure_error_m": 0.0}
+        self._stats["max_closure_error_m"] = 0.0
         seed_encoder(self._encoder)
 
-    def read(self, feedback) -> bool:
+    def on_read(self, feedback) -> bool:
         """The encoder counts of MuJoCo's joint angles now (always fresh)."""
         from pkmctl.plant.sensors import read_counts
 
         read_counts(self._encoder, np.ascontiguousarray(self.plant.q), feedback.counts)
         return self._publish(feedback)
 
-    def write(self, torque: np.ndarray) -> None:
+    def on_write(self, torque: np.ndarray) -> None:
         """Apply ``torque`` (joint N·m) after the delay and step MuJoCo over one period."""
         from pkmctl.robots import model
 
@@ -141,10 +141,6 @@ class MujocoRobot(SimulatedRobot):
 
     def _hold_still(self) -> None:
         self.plant.set_state(self.plant.q)
-
-    def statistics(self) -> dict:
-        """Periods run, writes received and the largest closure error seen (m)."""
-        return dict(self._stats)
 
     @property
     def true_state(self) -> np.ndarray:

@@ -33,21 +33,22 @@ from __future__ import annotations
 import fcntl
 import os
 import time
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 
 import numpy as np
 
 from pkmctl.clock import now_ns
-from pkmctl.hardware.cia402 import (
-    CONTROLWORDS,
-    Command,
-    DriveStateError,
-    State,
-    decode_state,
-    next_controlword,
+from pkmctl.hardware.cia402 import CONTROLWORDS, Command, DriveStateError, State, decode_state
+from pkmctl.hardware.interface import (
+    Capabilities,
+    Feedback,
+    HardwareError,
+    HardwareInfo,
+    HardwareInterface,
+    Lifecycle,
 )
-from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareError
 from pkmctl.hardware.protocol import ProtocolError, ShmLayout, seqlock_read, seqlock_write, shm_lock_path
+from pkmctl.hardware.sequencer import FAULT_STATES, Sequencer
 
 ENABLE_OPERATION = CONTROLWORDS[Command.ENABLE_OPERATION]
 """The controlword written with every torque while active (0x0F, holds *operation enabled*)."""
@@ -58,33 +59,25 @@ QUICK_STOP = CONTROLWORDS[Command.QUICK_STOP]
 SEQLOCK_RETRIES = 20
 """Reads of a sequence-locked block before the read counts as torn (stale)."""
 
-_FAULT_STATES = (State.FAULT_REACTION_ACTIVE, State.FAULT)
 
-
-class CyclicClient(ABC):
-    """The controller's side of a simulated robot: life cycle, CiA 402 stepping, freshness.
+class CyclicClient(HardwareInterface):
+    """The controller's side of a simulated robot: the CiA 402 stepping, freshness, the sample's fields.
 
     A backend provides ``_receive()`` (update the newest sample from the robot, without blocking),
-    ``_send(controlwords, torque, counter)`` (one command) and ``where`` (the robot's address, for
-    messages).
+    ``_send(controlwords, torque, counter)`` (one command), ``on_configure``, ``on_close`` and
+    ``where`` (the robot's address, for messages).
 
     Parameters
     ----------
-    drives : sequence of DriveConfig
-        One per joint.
-    period : float
-        The robot's period, s.
+    info : HardwareInfo
+        The drives (one per joint), the robot's period (s) and, optionally, the identity the robot
+        must have (:func:`pkmctl.hardware.protocol.robot_identity` of the controller's scenario):
+        checked against what the robot says it is in :meth:`configure`, before anything is enabled.
     state_timeout : float
         Longest activation or deactivation, s.
-    identity : dict, optional
-        What the robot must be (:func:`pkmctl.hardware.robot_sim.robot_identity` of the controller's
-        scenario): checked against what the robot says it is in :meth:`configure`, before anything
-        is enabled.
 
     Attributes
     ----------
-    phase : str
-        ``"unconfigured"``, ``"configured"``, ``"active"`` or ``"closed"``.
     torque_applied : ndarray, shape (n,)
         The torque the robot applies over the period of the newest sample, joint-side N·m.
     fault_code : int or None
@@ -93,23 +86,20 @@ class CyclicClient(ABC):
         The robot counter of the sample in which :meth:`activate` saw every drive enabled.
     """
 
-    paced = True
+    capabilities = Capabilities(paced=True, robot_time=True)
     where = "the robot"
     command_delay = 1
     """Periods between a sample and the torque answering it acting (cyclic synchronous torque)."""
 
-    def __init__(self, drives, period: float, state_timeout: float = 2.0, identity: dict | None = None):
-        self.drives: list[DriveConfig] = list(drives)
-        self.n_joints = len(self.drives)
-        self.period = float(period)
+    def __init__(self, info: HardwareInfo, state_timeout: float = 2.0):
+        super().__init__(info)
         self._period_ns = round(self.period * 1e9)
         if self.n_joints < 1 or not self._period_ns > 0:
             raise HardwareError(f"a robot needs at least one drive and a positive period, got "
-                                f"{self.n_joints} drives and {period!r} s")
+                                f"{self.n_joints} drives and {info.period!r} s")
         if not state_timeout > 0:
             raise HardwareError(f"state_timeout must be positive, got {state_timeout!r} s")
         self.state_timeout = float(state_timeout)
-        self.phase = "unconfigured"
         self._counter = -1
         self._timestamp = 0
         self._delivered = -1
@@ -119,9 +109,7 @@ class CyclicClient(ABC):
         self.fault_code: int | None = None
         self.enabled_at: int | None = None
         self._zero = np.zeros(self.n_joints)
-        self._stats = dict.fromkeys(("reads", "fresh", "stale", "writes"), 0)
-        self.identity = identity
-        self.halting = False
+        self.identity = info.identity
 
     # ---- backend hooks
     @abstractmethod
@@ -132,17 +120,8 @@ class CyclicClient(ABC):
     def _send(self, controlwords, torque: np.ndarray, counter: int) -> None:
         """Send one command: controlwords, joint-side torques (N·m), the feedback counter answered."""
 
-    @abstractmethod
-    def close(self) -> None:
-        """Release the connection; safe to call twice."""
-
     # ---- life cycle
-    def _require(self, *phases: str, what: str) -> None:
-        if self.phase not in phases:
-            hint = "; configure() it first" if self.phase == "unconfigured" else ""
-            raise HardwareError(f"{what}() on {self.where}, which is {self.phase}{hint}")
-
-    def activate(self) -> None:
+    def on_activate(self) -> None:
         """Enable every drive: fault reset if needed, then shutdown → switch on → enable operation.
 
         One controlword per robot period, with zero torque. The sample in which every drive is first
@@ -156,62 +135,45 @@ class CyclicClient(ABC):
         HardwareError
             The robot sends no feedback.
         """
-        self._require("configured", what="activate")
         self._drive_to(State.OPERATION_ENABLED)
         self.enabled_at = self._counter
-        self.phase = "active"
 
-    def deactivate(self) -> None:
-        """Torque off and every drive to *switch on disabled* (faults are reset); only when active."""
-        if self.phase != "active":
-            return
-        self.phase = "configured"
-        self.halting = False
+    def on_deactivate(self) -> None:
+        """Torque off and every drive to *switch on disabled* (faults are reset)."""
         self._drive_to(State.SWITCH_ON_DISABLED)
 
     def _drive_to(self, target: State) -> None:
         """Step every drive toward ``target``: one command per new sample, until settled or timeout."""
         deadline = time.monotonic() + self.state_timeout
-        previous = [0] * self.n_joints
-        may_reset = [True] * self.n_joints
+        sequencer = Sequencer(self.n_joints, target, self.where, self._describe_now,
+                              lambda i: self.fault_code)
         answered = None
         while True:
             self._receive()
             if self._counter >= 0 and self._counter != answered:
-                states = [decode_state(int(s)) for s in self._status]
-                if all(s is target for s in states):
+                states = self._states()
+                if sequencer.settled(states):
                     return
                 if target is State.OPERATION_ENABLED:
-                    self._check_new_faults(states, may_reset)
-                previous = [next_controlword(s, target, p) for s, p in zip(states, previous, strict=True)]
-                self._send(previous, self._zero, self._counter)
+                    sequencer.check_faults(states)
+                self._send(sequencer.controlwords(states), self._zero, self._counter)
                 answered = self._counter
             if time.monotonic() > deadline:
-                raise self._timeout_error(target, answered is not None)
+                if answered is None:
+                    raise HardwareError(f"{self.where} sent no feedback within {self.state_timeout:g} s")
+                raise sequencer.timeout_error(self._states(), self.state_timeout)
             time.sleep(self.period / 4)
 
-    def _check_new_faults(self, states: list, may_reset: list[bool]) -> None:
-        for i, state in enumerate(states):
-            if state in _FAULT_STATES and not may_reset[i]:
-                raise DriveStateError(f"{self.where}: drive {i} faulted while being enabled: "
-                                      f"{self._describe(i, state)}", i, state, self.fault_code)
-            if state not in (None, State.NOT_READY_TO_SWITCH_ON, *_FAULT_STATES):
-                may_reset[i] = False  # it obeys commands: a fault from now on is a new one
+    def _states(self) -> list[State | None]:
+        return [decode_state(int(s)) for s in self._status]
 
-    def _timeout_error(self, target: State, seen: bool) -> HardwareError:
-        if not seen:
-            return HardwareError(f"{self.where} sent no feedback within {self.state_timeout:g} s")
-        states = [decode_state(int(s)) for s in self._status]
-        late = [i for i, s in enumerate(states) if s is not target]
-        parts = "; ".join(self._describe(i, states[i]) for i in late)
-        first = late[0] if late else 0
-        return DriveStateError(f"{self.where}: drives not {target.label} after {self.state_timeout:g} s: "
-                               f"{parts}", first, states[first], self.fault_code)
+    def _describe_now(self, i: int) -> str:
+        return self._describe(i, decode_state(int(self._status[i])))
 
     def _describe(self, i: int, state: State | None) -> str:
         text = (f"drive {i} is {state.label}" if state is not None
                 else f"drive {i} has an invalid statusword 0x{int(self._status[i]):04X}")
-        if state in _FAULT_STATES and self.fault_code:
+        if state in FAULT_STATES and self.fault_code:
             text += f" (error code 0x{self.fault_code:04X})"
         return text
 
@@ -241,14 +203,26 @@ class CyclicClient(ABC):
                                 f"the scenario's (hash {robot.get('robot_hash')} against "
                                 f"{want['robot_hash']}): start pkmctl robot-sim with the same scenario")
 
-    def quick_stop(self) -> None:
-        """Category 0: from now on every :meth:`write` sends the quick-stop controlword with zero torque
-        (the drives brake by themselves, then disable), and :meth:`read` no longer raises for a drive
-        that leaves *operation enabled*."""
-        self.halting = True
+    def check_drives(self, cpr: int, gear: float) -> None:
+        """Refuse drives whose encoder or gear is not the simulated robot's (direction 1, offset 0).
+
+        Parameters
+        ----------
+        cpr : int
+            The robot's encoder counts per motor revolution.
+        gear : float
+            The robot's gear ratio.
+        """
+        for i, d in enumerate(self.drives):
+            if d.counts_per_rev != cpr or abs(d.gear_ratio - gear) > 1e-9:
+                raise HardwareError(f"drive {i}: {self.where} has {cpr} counts/rev and gear {gear:g}, its "
+                                    f"DriveConfig says {d.counts_per_rev} and {d.gear_ratio:g}")
+            if d.direction != 1 or d.offset != 0:
+                raise HardwareError(f"drive {i}: the simulated robot counts with direction 1 and offset 0, "
+                                    f"its DriveConfig says {d.direction} and {d.offset}")
 
     # ---- cyclic interface
-    def read(self, feedback: Feedback) -> bool:
+    def on_read(self, feedback: Feedback) -> bool:
         """Fill ``feedback`` with the robot's newest sample, without blocking.
 
         Parameters
@@ -268,21 +242,17 @@ class CyclicClient(ABC):
             While active, when a fresh sample shows a drive out of *operation enabled* (e.g. the
             robot's watchdog faulted it); ``feedback`` is filled first.
         """
-        self._require("configured", "active", what="read")
         self._receive()
-        self._stats["reads"] += 1
         fresh = self._counter > self._delivered
         feedback.fresh = fresh
         if not fresh:
-            self._stats["stale"] += 1
             return False
-        self._stats["fresh"] += 1
         self._delivered = self._counter
         feedback.counter = self._counter
         feedback.timestamp_ns = self._timestamp
         feedback.counts[:] = self._counts
         feedback.statusword[:] = self._status
-        if self.phase == "active" and not self.halting:
+        if self.lifecycle is Lifecycle.ACTIVE and not self.halting:
             self._check_enabled()
         return True
 
@@ -293,7 +263,7 @@ class CyclicClient(ABC):
                 raise DriveStateError(f"{self.where}: drive {i} left operation enabled: "
                                       f"{self._describe(i, state)}", i, state, self.fault_code)
 
-    def write(self, torque) -> None:
+    def on_write(self, torque) -> None:
         """Send one torque per joint (joint-side N·m), applied by the robot from its next sync.
 
         Parameters
@@ -304,12 +274,10 @@ class CyclicClient(ABC):
         Raises
         ------
         HardwareError
-            Not active, or a non-finite torque (not sent).
+            A non-finite torque (not sent).
         """
-        self._require("active", what="write")
         if self.halting:
             self._send([QUICK_STOP] * self.n_joints, self._zero, self._delivered)
-            self._stats["writes"] += 1
             return
         tau = np.asarray(torque, dtype=float)
         if tau.shape != (self.n_joints,):
@@ -317,7 +285,6 @@ class CyclicClient(ABC):
         if not np.all(np.isfinite(tau)):
             raise HardwareError(f"non-finite torque command {tau.tolist()}: not sent")
         self._send([ENABLE_OPERATION] * self.n_joints, tau, self._delivered)
-        self._stats["writes"] += 1
 
     def robot_time(self) -> int:
         """The robot's period-0 sync time, ns on its ``CLOCK_MONOTONIC``: sync ``k`` is at this + k·period.
@@ -335,24 +302,16 @@ class CyclicClient(ABC):
         """Counters: ``reads``, ``fresh``, ``stale`` (no newer sample), ``writes``, and the backend's."""
         return {**self._stats, "counter": self._counter, "enabled_at": self.enabled_at}
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
 
 class ShmRobot(CyclicClient):
     """The simulated robot ``NAME`` in another process of this host, through shared memory.
 
     Parameters
     ----------
-    name : str
-        The robot's shared-memory name (``robot_sim --shm NAME``).
-    drives : sequence of DriveConfig
-        One per joint; their encoder and gear must be the robot's (direction 1, offset 0).
-    period : float
-        The controller's period, s; must be the robot's.
+    info : HardwareInfo or Scenario
+        ``address`` the robot's shared-memory name (``robot_sim --shm NAME``); the drives, one per
+        joint, whose encoder and gear must be the robot's (direction 1, offset 0); the controller's
+        period, s, which must be the robot's; the identity the robot must have, if any.
     state_timeout : float
         Longest activation or deactivation, and wait for the robot's first samples, s.
 
@@ -362,11 +321,11 @@ class ShmRobot(CyclicClient):
     settled, counted stale) to the common counters.
     """
 
-    def __init__(self, name: str, drives, period: float, *, state_timeout: float = 2.0,
-                 identity: dict | None = None):
-        super().__init__(drives, period, state_timeout, identity)
-        self.name = name
-        self.where = f"robot shm://{name}"
+    def __init__(self, info, *, state_timeout: float = 2.0):
+        info = self.info_of(info)
+        super().__init__(info, state_timeout)
+        self.name = info.address
+        self.where = f"robot shm://{self.name}"
         self._layout = ShmLayout(self.n_joints)
         self._shm = None
         self._lock_fd: int | None = None
@@ -375,7 +334,7 @@ class ShmRobot(CyclicClient):
         self._stats.update(retries=0, torn=0)
 
     # ---- configure
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Attach to the robot's block, check it, claim it, and wait for it to run.
 
         Raises
@@ -384,7 +343,6 @@ class ShmRobot(CyclicClient):
             No robot of that name, a header that does not match the drives or the period, another
             controller holding the robot, or a robot whose counter does not advance.
         """
-        self._require("unconfigured", what="configure")
         try:
             self._attach()
             self._check_header(ShmLayout.read_header(self._shm.buf))
@@ -392,12 +350,12 @@ class ShmRobot(CyclicClient):
             self._repair_command_lock()
             self._wait_running()
         except ProtocolError as err:
-            self._release()
             raise HardwareError(f"shared memory {self.name}: {err}") from None
-        except BaseException:
+
+    def on_error(self, call: str, error: BaseException) -> None:
+        """A failed configuration releases the block and the lock (the robot stays free)."""
+        if call == "configure":
             self._release()
-            raise
-        self.phase = "configured"
 
     def _attach(self) -> None:
         from multiprocessing import resource_tracker, shared_memory
@@ -424,14 +382,7 @@ class ShmRobot(CyclicClient):
         if header["period_ns"] != self._period_ns:
             raise HardwareError(f"robot {name} runs at a period of {header['period_ns'] / 1e6:g} ms, the "
                                 f"controller at {self._period_ns / 1e6:g} ms")
-        cpr, gear = header["counts_per_rev"], header["gear_ratio"]
-        for i, d in enumerate(self.drives):
-            if d.counts_per_rev != cpr or abs(d.gear_ratio - gear) > 1e-9:
-                raise HardwareError(f"drive {i}: robot {name} has {cpr} counts/rev and gear {gear:g}, its "
-                                    f"DriveConfig says {d.counts_per_rev} and {d.gear_ratio:g}")
-            if d.direction != 1 or d.offset != 0:
-                raise HardwareError(f"drive {i}: the simulated robot counts with direction 1 and offset 0, "
-                                    f"its DriveConfig says {d.direction} and {d.offset}")
+        self.check_drives(header["counts_per_rev"], header["gear_ratio"])
         self._fb = self._layout.feedback_arrays(self._shm.buf)
         self._cmd = self._layout.command_arrays(self._shm.buf)
 
@@ -508,15 +459,9 @@ class ShmRobot(CyclicClient):
         seqlock_write(cmd["head"], write)
 
     # ---- close
-    def close(self) -> None:
-        """Deactivate if active, release the lock and the mapping; safe twice."""
-        if self.phase == "closed":
-            return
-        try:
-            self.deactivate()
-        finally:
-            self._release()
-            self.phase = "closed"
+    def on_close(self) -> None:
+        """Release the lock and the mapping."""
+        self._release()
 
     def _release(self) -> None:
         self._fb = self._cmd = None

@@ -28,7 +28,7 @@ import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from pkmctl.hardware.cia402 import PdoEntry, PdoMapping
+from pkmctl.hardware.pdo import PdoEntry, PdoMapping
 
 __all__ = ["CAT_STRINGS", "CAT_GENERAL", "CAT_FMMU", "CAT_SYNCM", "CAT_TXPDO", "CAT_RXPDO", "CAT_END",
            "COE_SDO", "COE_PDO_ASSIGN", "COE_PDO_CONFIG", "COE_COMPLETE_ACCESS", "DATA_TYPES", "SiiConfig",

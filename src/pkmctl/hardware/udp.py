@@ -135,20 +135,15 @@ class UdpRobot(CyclicClient):
 
     Parameters
     ----------
-    host : str
-        The robot's host.
-    port : int
-        The robot's UDP port.
-    drives : sequence of DriveConfig
-        One per joint; their encoder and gear must be the robot's (direction 1, offset 0).
-    period : float
-        The controller's period, s; must be the robot's.
+    info : HardwareInfo or Scenario
+        ``address`` the robot's ``[HOST:]PORT`` (:func:`parse_address`); the drives, one per joint,
+        whose encoder and gear must be the robot's (direction 1, offset 0); the controller's period,
+        s, which must be the robot's; the identity the robot must have, if any (see
+        :class:`~pkmctl.hardware.shm.CyclicClient`).
     timeout : float
         Longest wait for the robot's answer to HELLO, s.
     state_timeout : float
         Longest activation or deactivation, s.
-    identity : dict, optional
-        What the robot must be (see :class:`~pkmctl.hardware.shm.CyclicClient`).
 
     Notes
     -----
@@ -159,10 +154,10 @@ class UdpRobot(CyclicClient):
     ``sent`` and ``hellos``.
     """
 
-    def __init__(self, host: str, port: int, drives, period: float, timeout: float = 1.0, *,
-                 state_timeout: float = 2.0, identity: dict | None = None):
-        super().__init__(drives, period, state_timeout, identity)
-        self.host, self.port = str(host), int(port)
+    def __init__(self, info, *, timeout: float = 1.0, state_timeout: float = 2.0):
+        info = self.info_of(info)
+        super().__init__(info, state_timeout)
+        self.host, self.port = parse_address(info.address)
         self.where = f"the robot at udp://{self.host}:{self.port}"
         if not timeout > 0:
             raise HardwareError(f"timeout must be positive, got {timeout!r} s")
@@ -177,7 +172,7 @@ class UdpRobot(CyclicClient):
         self.last_invalid: str | None = None
 
     # ---- configure
-    def configure(self) -> None:
+    def on_configure(self) -> None:
         """Open the session: HELLO until WELCOME, then check the robot's period and encoder.
 
         Raises
@@ -186,18 +181,17 @@ class UdpRobot(CyclicClient):
             No answer within ``timeout``, a REJECT (with its reason), or a robot whose period or
             encoder differs from the drives'.
         """
-        self._require("unconfigured", what="configure")
-        try:
-            self._open()
-            welcome = self._handshake()
-            self._welcome_t0 = welcome.t_send_ns - welcome.counter * self._period_ns
-            self._check_welcome(welcome)
-        except BaseException:
+        self._open()
+        welcome = self._handshake()
+        self._welcome_t0 = welcome.t_send_ns - welcome.counter * self._period_ns
+        self._check_welcome(welcome)
+
+    def on_error(self, call: str, error: BaseException) -> None:
+        """A failed configuration frees the session it was given (BYE) and closes the socket."""
+        if call == "configure":
             if self._welcome_t0 is not None:
-                self._send_packet(PacketType.BYE, 0, ())  # free the session we were given
+                self._send_packet(PacketType.BYE, 0, ())
             self._release()
-            raise
-        self.phase = "configured"
 
     def _open(self) -> None:
         try:
@@ -235,13 +229,7 @@ class UdpRobot(CyclicClient):
         if period_ns != self._period_ns:
             raise HardwareError(f"{self.where} runs at a period of {period_ns / 1e6:g} ms, the controller at "
                                 f"{self._period_ns / 1e6:g} ms")
-        for i, d in enumerate(self.drives):
-            if d.counts_per_rev != cpr or abs(d.gear_ratio - gear) > 1e-9:
-                raise HardwareError(f"drive {i}: {self.where} has {cpr} counts/rev and gear {gear:g}, its "
-                                    f"DriveConfig says {d.counts_per_rev} and {d.gear_ratio:g}")
-            if d.direction != 1 or d.offset != 0:
-                raise HardwareError(f"drive {i}: the simulated robot counts with direction 1 and offset 0, "
-                                    f"its DriveConfig says {d.direction} and {d.offset}")
+        self.check_drives(cpr, gear)
         self.check_identity({"kind": identity_text(kind), "robot_hash": identity_text(digest)})
 
     # ---- transport
@@ -310,18 +298,11 @@ class UdpRobot(CyclicClient):
             self._stats["send_errors"] += 1
 
     # ---- close
-    def close(self) -> None:
-        """Deactivate if active, send BYE and close the socket; safe twice."""
-        if self.phase == "closed":
-            return
-        try:
-            if self._rejected is None:
-                self.deactivate()
-        finally:
-            if self._sock is not None and self.phase != "unconfigured":
-                self._send_packet(PacketType.BYE, max(self._counter, 0), ())
-            self._release()
-            self.phase = "closed"
+    def on_close(self) -> None:
+        """Send BYE and close the socket."""
+        if self._sock is not None:
+            self._send_packet(PacketType.BYE, max(self._counter, 0), ())
+        self._release()
 
     def robot_time(self) -> int:
         """The robot's period-0 sync time, ns on the robot's ``CLOCK_MONOTONIC`` (this host's clock

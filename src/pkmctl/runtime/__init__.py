@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pkmctl.hardware.interface import DriveConfig, HardwareError
+from pkmctl.hardware.interface import HardwareError, HardwareInfo
 
 URL_FORMS = "local, shm://NAME, udp://HOST:PORT or ethercat://IFACE"
 
@@ -39,44 +39,33 @@ def connect(url: str, scenario, *, rated_torque: float | None = None, q_start=No
         For an URL of no known form, an invalid port, options that do not apply to the robot, or a
         start position that is not the robot's (count, finite, a valid configuration).
     """
-    from pkmctl.hardware.protocol import robot_identity
-
     robot = scenario.robot.robot()
-    n = robot.n_joints
     if rated_torque is not None and not (math.isfinite(rated_torque) and rated_torque > 0):
         raise HardwareError(f"--rated-torque must be a positive number of N·m, got {rated_torque!r}")
-    drive = DriveConfig(
-        scenario.sensor.counts_per_rev,
-        scenario.robot.gear_ratio,
-        **({"rated_torque": rated_torque} if rated_torque else {}),
-    )
-    drives = [drive] * n
-    period = scenario.simulation.Ts
     scheme, _, rest = url.partition("://")
     if url != "local" and (q_start is not None or paced):
         raise HardwareError(f"--start and --paced set the local robot; {url} starts where it is")
     if url == "local":
         from pkmctl.hardware.local import LocalRobot
 
-        return LocalRobot(scenario, q_start=None if q_start is None else start_position(robot, q_start),
-                          paced=paced)
-    identity = robot_identity(scenario)
+        return LocalRobot(HardwareInfo.of(scenario),
+                          q_start=None if q_start is None else start_position(robot, q_start), paced=paced)
     if scheme == "shm" and rest:
-        from pkmctl.hardware.robot_sim import check_shm_name
+        from pkmctl.hardware.sim_ports import check_shm_name
         from pkmctl.hardware.shm import ShmRobot
 
-        return ShmRobot(check_shm_name(rest), drives, period, identity=identity)
+        return ShmRobot(HardwareInfo.of(scenario, check_shm_name(rest), rated_torque))
     if scheme == "udp" and rest:
         from pkmctl.hardware.udp import UdpRobot, parse_address
 
         host, port = parse_address(rest)
         if port == 0:
             raise HardwareError(f"--robot udp://HOST:PORT needs the robot's port (1-65535), got {url!r}")
-        return UdpRobot(host, port, drives, period, identity=identity)
+        return UdpRobot(HardwareInfo.of(scenario, rest, rated_torque))
     if scheme == "ethercat" and rest:
         from pkmctl.hardware.ethercat import EtherCATRobot
 
-        return EtherCATRobot(url, drives, period)
+        return EtherCATRobot(HardwareInfo.of(scenario, rest, rated_torque))
     raise HardwareError(f"--robot must be {URL_FORMS}, got {url!r}")
 
 

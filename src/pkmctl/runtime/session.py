@@ -299,7 +299,7 @@ class Session:
     @property
     def command_delay(self) -> int:
         """The robot's command delay, periods (its own claim; a drive in CST mode: 1)."""
-        return int(getattr(self.robot, "command_delay", 1))
+        return int(self.robot.command_delay)
 
     def _supervisor(self, safety, robot, q_path: np.ndarray) -> tuple:
         return safety.build(robot, q_path, self.Ts, act=True, resolution=self.prepared.delta,
@@ -371,7 +371,7 @@ class Session:
             "missed": np.zeros(rows, dtype=bool),
             "overrun": np.zeros(rows, dtype=bool),
         }
-        if hasattr(self.robot, "true_state"):
+        if self.robot.capabilities.true_state:
             logs["x"] = np.zeros((rows, self.prepared.plant.state0.size))
         return logs
 
@@ -380,11 +380,11 @@ class Session:
         return period if self.options.busy_wait else round(self.options.spin_us * 1e3)
 
     def _pacer(self) -> Pacer | None:
-        if not getattr(self.robot, "paced", True):
+        capabilities = self.robot.capabilities
+        if not capabilities.paced:
             return None
         period = round(self.Ts * 1e9)
-        origin = getattr(self.robot, "robot_time", None)
-        t0 = origin() if callable(origin) else None
+        t0 = self.robot.robot_time() if capabilities.robot_time else None
         now = now_ns()
         if t0 is None:
             start = now + period
@@ -530,7 +530,7 @@ class Session:
                                  f"{check.figures()}")
 
     def _pacer_free(self) -> bool:
-        return not getattr(self.robot, "paced", True)
+        return not self.robot.capabilities.paced
 
     def _warm_up(self, phases: list[_Phase], feedback: Feedback) -> float:
         """Run every phase's period on scratch copies, so that nothing compiles on the clock; the median
@@ -652,7 +652,7 @@ class Session:
             raise _Stop(("failed", "the stop did not end within the logs' reserve (stop_budget)"))
         late = False
         lateness = pacer.wait(self._k_global) if pacer else 0
-        if lateness >= period_ns and pacer is not None and hasattr(self.robot, "robot_time"):
+        if lateness >= period_ns and pacer is not None and self.robot.capabilities.robot_time:
             skipped = lateness // period_ns  # a stall: on to the period the robot's clock is in
             self._k_global, lateness = self._k_global + skipped, lateness - skipped * period_ns
             late = True
@@ -688,9 +688,9 @@ class Session:
 
     def _robot_fault(self, err: HardwareError) -> None:
         """The robot reported a fault (a drive left *operation enabled*): latched, with its code."""
-        code = getattr(err, "error_code", None)
+        code = getattr(err, "error_code", None)  # a DriveStateError's
         if code is None:
-            code = getattr(self.robot, "fault_code", None)
+            code = self.robot.fault_code
         latch_external(self._work.sst, Trip.ROBOT_FAULT, self._phase_k, float(code or 0))
         self._robot_error = str(err)
 
@@ -759,7 +759,7 @@ class Session:
         return ("failed" if failed else "stopped"), text
 
     def _robot_code(self) -> int | None:
-        code = getattr(self.robot, "fault_code", None)
+        code = self.robot.fault_code
         return int(code) if code else None
 
     def _supervisor_meta(self) -> dict | None:
@@ -818,7 +818,7 @@ class Session:
             logs["missed"][exp],
             logs["overrun"][exp],
             self.Ts,
-            paced=getattr(self.robot, "paced", True),
+            paced=self.robot.capabilities.paced,
         )
         if self._ring is not None:  # what the live stream got, and what a full ring dropped
             timing["telemetry"] = self._ring.counts()

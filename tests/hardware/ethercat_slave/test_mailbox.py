@@ -7,8 +7,9 @@ import struct
 
 import pytest
 
-from pkmctl.hardware.cia402 import PdoMapping, SdoAbortError
+from pkmctl.hardware.cia402 import SdoAbortError
 from pkmctl.hardware.ethercat_slave.mailbox import Mailbox
+from pkmctl.hardware.pdo import PdoMapping
 from tests.hardware.ethercat_slave.helpers import drive_line
 
 PREOP, SAFEOP = 2, 4

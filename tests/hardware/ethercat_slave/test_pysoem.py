@@ -17,12 +17,13 @@ import time
 import pytest
 
 from pkmctl.clock import Pacer
-from pkmctl.hardware.cia402 import DriveStateError, PdoMapping, State
+from pkmctl.hardware.cia402 import DriveStateError, State
 from pkmctl.hardware.ethercat import EtherCATRobot, PysoemBus
 from pkmctl.hardware.ethercat_slave import capture
 from pkmctl.hardware.ethercat_slave.frames import datagrams, ecat_payload
 from pkmctl.hardware.ethercat_slave.port import PRODUCT_CODE, REVISION, VENDOR_ID, drive_name
 from pkmctl.hardware.interface import DriveConfig, Feedback
+from pkmctl.hardware.pdo import PdoMapping
 from tests.hardware.ethercat_slave.conftest import SlaveProcess, own_link
 from tests.hardware.test_robot_sim import HOLD, hold_torque
 
@@ -90,7 +91,7 @@ def operational(m, cycle_ns: int = 500_000) -> None:
 def test_a_scan_finds_every_drive_with_its_identity_and_its_own_name(link, drives):
     """SOEM gives a slave whose vendor, product and revision an earlier one has that one's SII data,
     name included; the backend reads each drive's own name from its EEPROM."""
-    from pkmctl.hardware.ethercat import _own_names
+    from pkmctl.hardware.pysoem_bus import _own_names
 
     with Master(link) as m:
         assert m.config_init() == 2

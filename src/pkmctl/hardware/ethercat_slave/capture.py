@@ -443,8 +443,9 @@ def expected_sdos(dc: bool) -> list[tuple[str, int, int, str | None]]:
     dc : bool
         Whether the slaves have distributed clocks (then the sync modes follow).
     """
-    from pkmctl.hardware.cia402 import CST, Index, PdoMapping
+    from pkmctl.hardware.cia402 import CST, Index
     from pkmctl.hardware.ethercat import DISABLE_OPERATION_OPTION, QUICK_STOP_OPTION, SYNC_MODE_DC_SYNC0
+    from pkmctl.hardware.pdo import PdoMapping
 
     out = [("upload", Index.MOTOR_RATED_TORQUE, 0, None),
            ("upload", Index.POSITION_ENCODER_RESOLUTION, 1, None),
@@ -553,7 +554,8 @@ def _check_sdos(slaves: list[_Slave], dc: bool, add) -> None:
 
 
 def _check_cyclic(items: list[Exchange], slaves: list[_Slave], n: int, dc: bool, period_us, add) -> None:
-    from pkmctl.hardware.cia402 import CST, PdoMapping, State, decode_state
+    from pkmctl.hardware.cia402 import CST, State, decode_state
+    from pkmctl.hardware.pdo import PdoMapping
 
     mapping = PdoMapping()
     rx, tx = mapping.rx_size, mapping.tx_size

@@ -557,8 +557,8 @@ def frame_benchmark(n_drives: int = 2, count: int = 20_000, dc: bool = True) -> 
     """
     import time
 
-    from pkmctl.hardware.cia402 import PdoMapping
     from pkmctl.hardware.ethercat_slave.mailbox import Mailbox
+    from pkmctl.hardware.pdo import PdoMapping
     from pkmctl.hardware.sii import SiiConfig, build
 
     mapping = PdoMapping()

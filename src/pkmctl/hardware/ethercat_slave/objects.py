@@ -50,18 +50,10 @@ from __future__ import annotations
 import json
 import struct
 
-from pkmctl.hardware.cia402 import (
-    CST,
-    INT16_MAX,
-    INT16_MIN,
-    Index,
-    PdoMapping,
-    SdoAbortError,
-    SimulatedDrive,
-    permille_of,
-    wrap_int32,
-)
+from pkmctl.hardware.cia402 import CST, INT16_MAX, INT16_MIN, Index, SdoAbortError, permille_of, wrap_int32
+from pkmctl.hardware.drive import SimulatedDrive
 from pkmctl.hardware.interface import DriveConfig
+from pkmctl.hardware.pdo import PdoMapping
 
 __all__ = ["DEVICE_TYPE", "SYNC_FREE_RUN", "SYNC_DC_SYNC0", "USER_DATA_SIZE", "DriveObjects"]
 

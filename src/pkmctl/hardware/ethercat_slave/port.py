@@ -48,6 +48,7 @@ from pkmctl.hardware.ethercat_slave.objects import DriveObjects
 from pkmctl.hardware.interface import DriveConfig, HardwareError
 from pkmctl.hardware.protocol import Command
 from pkmctl.hardware.sii import SiiConfig, build
+from pkmctl.hardware.sim_ports import RobotPort
 
 __all__ = ["VENDOR_ID", "PRODUCT_CODE", "REVISION", "EthercatPort", "check_interface", "drive_name",
            "open_socket"]
@@ -114,7 +115,7 @@ def open_socket(iface: str) -> socket.socket:
     return sock
 
 
-class EthercatPort:
+class EthercatPort(RobotPort):
     """The robot's side of an EtherCAT link (module docstring).
 
     Parameters

@@ -1,0 +1,246 @@
+"""The EtherCAT network as the EtherCAT backend sees it, and its simulation.
+
+Two abstractions: a :class:`Bus` does the acyclic work (scan, SDO, mapping, distributed clocks,
+EtherCAT states, ETG.1000.6 / ETG.1020) and returns a :class:`ProcessImage` (one output and one
+input byte buffer per slave, ``send()`` and ``receive()``), on which
+:class:`~pkmctl.hardware.ethercat.EtherCATRobot` does the cyclic work only, so the same code runs
+over pysoem (:class:`~pkmctl.hardware.pysoem_bus.PysoemBus`) and over the simulated drives of
+:class:`~pkmctl.hardware.drive.SimulatedDrive` (:class:`SimulatedBus`, :class:`SimulatedImage`:
+one LRW frame a cycle, working counter 3 per slave, lost frames and missed slaves on request).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from typing import Protocol
+
+from pkmctl.hardware.cia402 import SdoAbortError
+from pkmctl.hardware.drive import SimulatedDrive
+from pkmctl.hardware.interface import HardwareError
+
+__all__ = ["EC_NOFRAME", "Bus", "ProcessImage", "SimulatedBus", "SimulatedImage", "check_sizes", "exchange"]
+
+EC_NOFRAME = -1  # SOEM's working counter when no frame came back
+
+
+class ProcessImage(Protocol):
+    """The cyclic process data of the slaves, in bus order.
+
+    Attributes
+    ----------
+    outputs : list of bytearray
+        One RxPDO per slave (master → slave), written before :meth:`send`.
+    inputs : list of bytes
+        One TxPDO per slave (slave → master), as the last :meth:`receive` left them.
+    expected_wkc : int
+        The working counter of a frame every slave processed.
+    """
+
+    outputs: list[bytearray]
+    inputs: list[bytes]
+    expected_wkc: int
+
+    def send(self) -> None:
+        """Send the outputs in one process-data frame."""
+
+    def receive(self) -> int:
+        """Receive the frame sent last, update :attr:`inputs`; return its working counter (−1: none)."""
+
+    @property
+    def dc_time_ns(self) -> int | None:
+        """DC system time of the last frame received, ns (None without distributed clocks)."""
+
+
+class Bus(Protocol):
+    """The acyclic side of an EtherCAT network: scan, SDO, mapping, clocks and EtherCAT states."""
+
+    def open(self) -> int:
+        """Open the network, scan it, bring every slave to PRE-OP; return the number of slaves."""
+
+    def slave_name(self, slave: int) -> str:
+        """The name a slave reports (0-based position)."""
+
+    def sdo_read(self, slave: int, index: int, subindex: int) -> bytes:
+        """Upload one object; raise SdoAbortError or HardwareError."""
+
+    def sdo_write(self, slave: int, index: int, subindex: int, data: bytes) -> None:
+        """Download one object; raise SdoAbortError or HardwareError."""
+
+    def start(self, period_ns: int, outputs: Sequence[bytes], input_sizes: Sequence[int]) -> ProcessImage:
+        """Map the process data, start DC at ``period_ns``, go SAFE-OP then OP sending ``outputs``."""
+
+    def ensure_operational(self, image: ProcessImage) -> None:
+        """Bring slaves that dropped out of OP back to OP (acknowledging errors)."""
+
+    def close(self) -> None:
+        """Request INIT and release the network; safe to call twice."""
+
+
+def exchange(image: ProcessImage) -> int:
+    """Send the outputs and receive the frame back.
+
+    Parameters
+    ----------
+    image : ProcessImage
+
+    Returns
+    -------
+    int
+        Its working counter.
+    """
+    image.send()
+    return image.receive()
+
+
+def check_sizes(inputs: Sequence[int], outputs: Sequence[int], rx: Sequence[int], tx: Sequence[int]) -> None:
+    """Check the process-data sizes the bus mapped against those the robot packs.
+
+    Parameters
+    ----------
+    inputs, outputs : sequence of int
+        Bytes per slave in the bus's process image.
+    rx, tx : sequence of int
+        Bytes per slave of the robot's RxPDO and TxPDO.
+    """
+    for i, (got_in, got_out, want_rx, want_tx) in enumerate(zip(inputs, outputs, rx, tx, strict=True)):
+        if (got_in, got_out) != (want_tx, want_rx):
+            raise HardwareError(f"drive {i}: the bus mapped {got_out} output and {got_in} input bytes, "
+                                f"the PDO mapping has {want_rx} RxPDO and {want_tx} TxPDO bytes")
+
+
+class SimulatedImage:
+    """:class:`ProcessImage` over :class:`SimulatedDrive` objects.
+
+    A frame sent is processed by every drive at once; the inputs it brings back were latched
+    ``latency`` cycles earlier (1, as a DC-synchronised slave that latches its inputs at SYNC0).
+
+    Parameters
+    ----------
+    drives : sequence of SimulatedDrive
+    period_ns : int
+        Cycle time, ns (the DC time advances by it at each frame).
+    latency : int
+        Cycles between a drive processing its outputs and the master seeing the result (≥ 0).
+    dc : bool
+        Report a DC system time.
+    """
+
+    def __init__(self, drives: Sequence[SimulatedDrive], period_ns: int, latency: int, dc: bool) -> None:
+        self._drives = list(drives)
+        self._period_ns, self._dc = period_ns, dc
+        current = [d.tx() for d in self._drives]
+        self._latched = [deque([tx] * latency) for tx in current]
+        self.outputs = [bytearray(d.mapping.rx_size) for d in self._drives]
+        self.inputs = current
+        self.expected_wkc = 3 * len(self._drives)  # LRW: +1 read, +2 write per slave
+        self._frames: deque[tuple[list[bytes], int] | None] = deque()
+        self._lose = 0
+        self._miss: dict[int, int] = {}
+        self._sent = 0
+        self._dc_time = 0
+
+    def send(self) -> None:
+        """Deliver the outputs to every drive (unless the frame is lost or a slave misses it)."""
+        self._sent += 1
+        if self._lose:
+            self._lose -= 1
+            self._frames.append(None)
+            return
+        replies, wkc = [], 0
+        for i, (drive, out) in enumerate(zip(self._drives, self.outputs, strict=True)):
+            if self._miss.get(i, 0):
+                self._miss[i] -= 1
+                replies.append(self.inputs[i])
+                continue
+            self._latched[i].append(drive.exchange(bytes(out)))
+            replies.append(self._latched[i].popleft())
+            wkc += 3
+        self._frames.append((replies, wkc))
+
+    def receive(self) -> int:
+        """The frame sent first and not yet received: its working counter, −1 if lost or none."""
+        if not self._frames:
+            return EC_NOFRAME
+        frame = self._frames.popleft()
+        if frame is None:
+            return EC_NOFRAME
+        self.inputs, wkc = frame
+        self._dc_time = self._sent * self._period_ns
+        return wkc
+
+    @property
+    def dc_time_ns(self) -> int | None:
+        """Simulated DC time: frames sent × period, ns (None without DC)."""
+        return self._dc_time if self._dc else None
+
+    def lose_frames(self, n: int = 1) -> None:
+        """The next ``n`` frames are lost: no drive sees them, ``receive()`` returns −1."""
+        self._lose += n
+
+    def miss(self, slave: int, n: int = 1) -> None:
+        """Slave ``slave`` does not process the next ``n`` frames: the working counter is 3 short."""
+        self._miss[slave] = self._miss.get(slave, 0) + n
+
+
+class SimulatedBus:
+    """:class:`Bus` over :class:`SimulatedDrive` objects (SDO goes to their object dictionaries).
+
+    The simulated slaves have no EtherCAT state machine: once started they stay in OP.
+
+    Parameters
+    ----------
+    drives : sequence of SimulatedDrive
+        In bus order.
+    latency : int
+        See :class:`SimulatedImage`.
+    dc : bool
+        Simulate distributed clocks (a DC system time in each frame).
+    """
+
+    def __init__(self, drives: Sequence[SimulatedDrive], *, latency: int = 1, dc: bool = True) -> None:
+        self.drives = list(drives)
+        self.latency, self.dc = latency, dc
+        self.image: SimulatedImage | None = None
+        self.is_open = False
+
+    def open(self) -> int:
+        """Number of simulated drives."""
+        self.is_open = True
+        return len(self.drives)
+
+    def slave_name(self, slave: int) -> str:
+        """The drive's name."""
+        return self.drives[slave].name
+
+    def sdo_read(self, slave: int, index: int, subindex: int) -> bytes:
+        """The drive's :meth:`~SimulatedDrive.sdo_read`, aborts tagged with the slave."""
+        try:
+            return self.drives[slave].sdo_read(index, subindex)
+        except SdoAbortError as exc:
+            raise SdoAbortError(index, subindex, exc.abort_code, slave) from None
+
+    def sdo_write(self, slave: int, index: int, subindex: int, data: bytes) -> None:
+        """The drive's :meth:`~SimulatedDrive.sdo_write`, aborts tagged with the slave."""
+        try:
+            self.drives[slave].sdo_write(index, subindex, bytes(data))
+        except SdoAbortError as exc:
+            raise SdoAbortError(index, subindex, exc.abort_code, slave) from None
+
+    def start(self, period_ns: int, outputs: Sequence[bytes], input_sizes: Sequence[int]) -> SimulatedImage:
+        """A :class:`SimulatedImage` sized by the drives' mappings, checked against the robot's."""
+        image = SimulatedImage(self.drives, period_ns, self.latency, self.dc)
+        check_sizes([len(b) for b in image.inputs], [len(b) for b in image.outputs],
+                    [len(b) for b in outputs], input_sizes)
+        for buf, out in zip(image.outputs, outputs, strict=True):
+            buf[:] = out
+        self.image = image
+        return image
+
+    def ensure_operational(self, image: ProcessImage) -> None:
+        """Nothing to do: simulated slaves do not leave OP."""
+
+    def close(self) -> None:
+        """Mark the bus closed."""
+        self.is_open = False
+        self.image = None
