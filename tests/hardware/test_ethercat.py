@@ -25,7 +25,14 @@ from pkmctl.hardware.ethercat import (
     esm_label,
     parse_url,
 )
-from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareError, HardwareInterface
+from pkmctl.hardware.interface import (
+    DriveConfig,
+    Feedback,
+    HardwareError,
+    HardwareInfo,
+    HardwareInterface,
+    Lifecycle,
+)
 from pkmctl.hardware.pdo import ERROR_CODE, PdoEntry, PdoMapping
 
 OE, SOD = State.OPERATION_ENABLED, State.SWITCH_ON_DISABLED
@@ -44,7 +51,7 @@ def robot(sims=None, drives=DRIVES, bus_kwargs=None, **kwargs) -> tuple[EtherCAT
     sims = sim_drives() if sims is None else sims
     bus = SimulatedBus(sims, **(bus_kwargs or {}))
     kwargs.setdefault("state_timeout", 0.5)
-    return EtherCATRobot("ethercat://sim0", drives, period=0.0005, bus=bus, **kwargs), bus
+    return EtherCATRobot(HardwareInfo("sim0", drives, 0.0005), bus=bus, **kwargs), bus
 
 
 def cycle(r: EtherCATRobot, fb: Feedback, torque=None) -> bool:
@@ -66,16 +73,16 @@ def test_url():
 
 def test_missing_pysoem_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "pysoem", None)  # what Python does when the package is absent
-    r = EtherCATRobot("ethercat://eth0", DRIVES)
+    r = EtherCATRobot(HardwareInfo("eth0", DRIVES, 0.0005))
     with pytest.raises(HardwareError) as info:
         r.configure()
     assert str(info.value) == PYSOEM_MISSING
-    assert r.phase == "unconfigured"
+    assert r.lifecycle is Lifecycle.UNCONFIGURED
 
 
 def test_real_pysoem_on_a_missing_interface():
     pytest.importorskip("pysoem")
-    r = EtherCATRobot("ethercat://pkmctl-no-such-if0", DRIVES)
+    r = EtherCATRobot(HardwareInfo("pkmctl-no-such-if0", DRIVES, 0.0005))
     with pytest.raises(HardwareError, match="cannot open the network interface 'pkmctl-no-such-if0'"):
         r.configure()
     r.close()
@@ -96,7 +103,7 @@ def test_configure_writes_mapping_and_mode_and_reads_limits():
     r, bus = robot(mapping=mappings, max_permille=[3000, 8000, 5000])
     assert isinstance(r, HardwareInterface)
     r.configure()
-    assert r.phase == "configured"
+    assert r.lifecycle is Lifecycle.INACTIVE
     for sim, m in zip(bus.drives, mappings, strict=True):
         assert sim.mapping.mapping_values() == m.mapping_values()  # set by SDO, as on a drive
         assert sim.mode_display == 10
@@ -110,7 +117,7 @@ def test_configure_checks_the_slave_count():
     r, bus = robot(sims=sim_drives()[:2])
     with pytest.raises(HardwareError, match="2 EtherCAT slaves on sim0, the robot has 3 drives"):
         r.configure()
-    assert r.phase == "unconfigured" and not bus.is_open
+    assert r.lifecycle is Lifecycle.UNCONFIGURED and not bus.is_open
 
 
 def test_configure_checks_the_rated_torque():
@@ -142,7 +149,7 @@ def test_configure_reports_a_refused_mapping():
 
 def test_mapping_must_hold_the_objects_the_robot_uses():
     with pytest.raises(ValueError, match="0x6071"):
-        EtherCATRobot("ethercat://x", DRIVES, mapping=PdoMapping(rx=PdoMapping().rx[:1]),
+        EtherCATRobot(HardwareInfo("x", DRIVES, 0.0005), mapping=PdoMapping(rx=PdoMapping().rx[:1]),
                       bus=SimulatedBus([]))
 
 
@@ -165,7 +172,7 @@ def test_life_cycle():
     r, bus = robot()
     r.configure()
     r.activate()
-    assert r.phase == "active" and r.states == [OE] * 3
+    assert r.lifecycle is Lifecycle.ACTIVE and r.states == [OE] * 3
     assert all(s.history == [0, 1, 2, 3, 4] for s in bus.drives)
     fb = Feedback(3)
     torque = [30.0, 30.0, -2.0]
@@ -182,16 +189,17 @@ def test_life_cycle():
     assert np.all(fb.statusword & 0x6F == 0x27)
     assert fb.timestamp_ns == fb.counter * 500_000  # the simulated DC time: frames × period
     r.deactivate()
-    assert r.phase == "configured" and r.states == [SOD] * 3
+    assert r.lifecycle is Lifecycle.INACTIVE and r.states == [SOD] * 3
     assert all(s.history[-1] == 9 for s in bus.drives) and all(s.applied_torque == 0 for s in bus.drives)
     stats = r.statistics()
-    assert stats["stale"] == 0 and stats["fresh"] == stats["cycles"] and stats["distributed_clocks"]
+    assert stats["frames_stale"] == 0 and stats["frames_fresh"] == stats["cycles"]
+    assert stats["distributed_clocks"]
     assert stats["dc_phase_ns"] == 0
     r.activate()  # again, from switch on disabled
     assert r.states == [OE] * 3
     r.close()
     r.close()
-    assert r.phase == "closed" and all(s.state is SOD for s in bus.drives)
+    assert r.lifecycle is Lifecycle.FINALIZED and all(s.state is SOD for s in bus.drives)
     with pytest.raises(HardwareError):
         r.read(fb)
 
@@ -259,7 +267,8 @@ def test_lost_frames_and_missing_slaves_are_stale():
     r.write(np.zeros(3))
     assert r.read(fb)
     stats = r.statistics()
-    assert (stats["lost_frames"], stats["wkc_errors"], stats["stale"], stats["unread_frames"]) == (2, 1, 3, 1)
+    figures = (stats["lost_frames"], stats["wkc_errors"], stats["frames_stale"], stats["unread_frames"])
+    assert figures == (2, 1, 3, 1)
     assert r.read(fb) is False and r.statistics()["reads_without_frame"] == 1
     r.close()
 
@@ -333,10 +342,11 @@ def test_activate_times_out_on_a_latched_fault():
     err = info.value
     assert (err.drive, err.state, err.error_code) == (0, State.FAULT, 0x4310)
     assert "drives not operation enabled after 0.05 s: drive 0 is fault, error code 0x4310" in str(err)
-    assert r.phase == "configured" and [s.state for s in sims[1:]] == [SOD, SOD]  # the others disabled again
+    assert r.lifecycle is Lifecycle.INACTIVE
+    assert [s.state for s in sims[1:]] == [SOD, SOD]  # the others disabled again
     sims[0].clear_fault()
     r.activate()
-    assert r.phase == "active"
+    assert r.lifecycle is Lifecycle.ACTIVE
     r.close()
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pkmctl.hardware.interface import DriveConfig, Feedback
+from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareInfo
 from pkmctl.hardware.protocol import ShmLayout, seqlock_read, shm_lock_path
 from tests.cli_server import run_module
 
@@ -44,6 +44,7 @@ def compiled():
     scenario = load_scenario(SCENARIO)
     SimulatedRobot(scenario)
     local = LocalRobot(scenario)
+    local.configure()
     local.activate()
     local.write(np.zeros(2))
 
@@ -126,15 +127,15 @@ class RobotProcess:
 CONTROLLER = textwrap.dedent("""
     import sys, time
     import numpy as np
-    from pkmctl.hardware.interface import DriveConfig, Feedback
+    from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareInfo
     kind, where = sys.argv[1], sys.argv[2]
     drives = [DriveConfig(8192, 21.0)] * 2
     if kind == "shm":
         from pkmctl.hardware.shm import ShmRobot
-        robot = ShmRobot(where, drives, 0.0005)
+        robot = ShmRobot(HardwareInfo(where, drives, 0.0005))
     else:
         from pkmctl.hardware.udp import UdpRobot
-        robot = UdpRobot("127.0.0.1", int(where), drives, 0.0005)
+        robot = UdpRobot(HardwareInfo(f"127.0.0.1:{where}", drives, 0.0005))
     robot.configure()
     robot.activate()
     print("active", robot.robot_time(), flush=True)
@@ -317,6 +318,7 @@ def check_against_local(record: dict, enabled_at: int) -> int:
     for k in range(enabled_at, first_read):
         applied[k] = np.zeros(2)  # activation: zero torque until the first write is applied
     local = LocalRobot(load_scenario(SCENARIO, ["plant.delay_samples=1"]))
+    local.configure()
     local.activate()
     fb = Feedback(2)
     compared = 0
@@ -534,7 +536,7 @@ def test_shm_watchdog_stops_the_robot_when_its_controller_is_killed(compiled):
             time.sleep(0.05)
             assert np.array_equal(observer.sample()[2], counts), "the robot must be held still"
             # a new controller resets the fault and enables the drives again (the lock died with the first)
-            with ShmRobot(name, DRIVES, PERIOD) as second:
+            with ShmRobot(HardwareInfo(name, DRIVES, PERIOD)) as second:
                 second.configure()
                 second.activate()
                 assert second.fault_code == 0
@@ -560,7 +562,8 @@ def test_udp_watchdog_stops_the_robot_and_frees_the_session(compiled):
             t_kill = controller.kill()
             k_kill = -(-(t_kill - controller.robot_time) // round(PERIOD * 1e9))
         time.sleep(0.3)
-        with UdpRobot("127.0.0.1", port, DRIVES, PERIOD) as second:  # the dead one no longer holds it
+        # the dead one no longer holds it
+        with UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD)) as second:
             second.configure()
             second.activate()
             fb = Feedback(2)

@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareError, HardwareInterface
+from pkmctl.hardware.interface import (
+    DriveConfig,
+    Feedback,
+    HardwareError,
+    HardwareInfo,
+    HardwareInterface,
+    Lifecycle,
+)
 from pkmctl.hardware.protocol import VERSION, ShmLayout, shm_lock_path
 from pkmctl.hardware.shm import ShmRobot
 from tests.hardware.test_robot_sim import (
@@ -27,7 +34,7 @@ from tests.hardware.test_robot_sim import (
 
 def test_missing_robot_says_how_to_start_it():
     name = unique_name()
-    robot = ShmRobot(name, DRIVES, PERIOD)
+    robot = ShmRobot(HardwareInfo(name, DRIVES, PERIOD))
     message = f"no simulated robot named {name}: start pkmctl robot-sim --shm {name}"
     with pytest.raises(HardwareError, match=message):
         robot.configure()
@@ -50,8 +57,8 @@ def test_session_reads_at_the_robot_rate_and_torque_acts_one_period_later(compil
         return ("--shm", names[-1], "--watchdog", "200"), names[-1]  # the watchdog is tested apart
 
     def connect():
-        robot = ShmRobot(names[-1], DRIVES, PERIOD)
-        assert isinstance(robot, HardwareInterface) and robot.paced
+        robot = ShmRobot(HardwareInfo(names[-1], DRIVES, PERIOD))
+        assert isinstance(robot, HardwareInterface) and robot.capabilities.paced
         return robot
 
     record, stats, robot_stats, t0, compared = comparable_session(robot_args, connect)
@@ -75,7 +82,7 @@ def test_the_memory_survives_a_controller_that_exits(shm_robot):
     script = textwrap.dedent(f"""
         from pkmctl.hardware.interface import DriveConfig
         from pkmctl.hardware.shm import ShmRobot
-        robot = ShmRobot({name!r}, [DriveConfig(8192, 21.0)] * 2, 0.0005)
+        robot = ShmRobot(HardwareInfo({name!r}, [DriveConfig(8192, 21.0)] * 2, 0.0005))
         robot.configure()
         robot.activate()
         robot.close()
@@ -85,7 +92,7 @@ def test_the_memory_survives_a_controller_that_exits(shm_robot):
     assert "leaked" not in result.stderr
     time.sleep(0.2)
     assert Path(f"/dev/shm/{name}").exists()
-    with ShmRobot(name, DRIVES, PERIOD) as robot:
+    with ShmRobot(HardwareInfo(name, DRIVES, PERIOD)) as robot:
         robot.configure()
 
 
@@ -95,20 +102,20 @@ def test_a_second_controller_is_refused(shm_robot):
         import sys
         from pkmctl.hardware.interface import DriveConfig, HardwareError
         from pkmctl.hardware.shm import ShmRobot
-        robot = ShmRobot({name!r}, [DriveConfig(8192, 21.0)] * 2, 0.0005)
+        robot = ShmRobot(HardwareInfo({name!r}, [DriveConfig(8192, 21.0)] * 2, 0.0005))
         try:
             robot.configure()
         except HardwareError as err:
             print(err)
             sys.exit(3)
     """)
-    with ShmRobot(name, DRIVES, PERIOD) as first:
+    with ShmRobot(HardwareInfo(name, DRIVES, PERIOD)) as first:
         first.configure()
         result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
         assert result.returncode == 3, result.stderr
         assert result.stdout.strip() == f"robot {name} is already driven by another controller"
         first.activate()
-    with ShmRobot(name, DRIVES, PERIOD) as after:  # released by close()
+    with ShmRobot(HardwareInfo(name, DRIVES, PERIOD)) as after:  # released by close()
         after.configure()
 
 
@@ -120,16 +127,16 @@ def test_a_second_controller_is_refused(shm_robot):
 ])
 def test_a_robot_that_does_not_match_is_refused(shm_robot, drives, period, message):
     name, _ = shm_robot
-    robot = ShmRobot(name, drives, period)
+    robot = ShmRobot(HardwareInfo(name, drives, period))
     with pytest.raises(HardwareError, match=message):
         robot.configure()
-    with ShmRobot(name, DRIVES, PERIOD) as ok:  # the refused one released everything
+    with ShmRobot(HardwareInfo(name, DRIVES, PERIOD)) as ok:  # the refused one released everything
         ok.configure()
 
 
 def test_life_cycle_is_enforced(shm_robot):
     name, _ = shm_robot
-    with ShmRobot(name, DRIVES, PERIOD) as robot:
+    with ShmRobot(HardwareInfo(name, DRIVES, PERIOD)) as robot:
         with pytest.raises(HardwareError, match="configure\\(\\) it first"):
             robot.activate()
         robot.configure()
@@ -163,10 +170,10 @@ def test_a_block_of_another_version_or_garbage_is_refused(version, magic, messag
     try:
         struct.pack_into("<IHHQQd", block.buf, 0, magic or MAGIC_SHM, version or VERSION, 2,
                          round(PERIOD * 1e9), 8192, 21.0)
-        robot = ShmRobot(name, DRIVES, PERIOD)
+        robot = ShmRobot(HardwareInfo(name, DRIVES, PERIOD))
         with pytest.raises(HardwareError, match=f"shared memory {name}: .*{message}"):
             robot.configure()
-        assert robot.phase == "unconfigured"
+        assert robot.lifecycle is Lifecycle.UNCONFIGURED
         robot.close()
     finally:
         block.close()
@@ -207,7 +214,7 @@ def test_the_clients_freshness_a_repeated_or_older_counter_or_a_torn_block_is_st
             time.sleep(PERIOD)
     thread = threading.Thread(target=running)
     thread.start()
-    robot = ShmRobot(name, DRIVES, PERIOD, identity=identity)
+    robot = ShmRobot(HardwareInfo(name, DRIVES, PERIOD, identity))
     try:
         robot.configure()
         stop.set()

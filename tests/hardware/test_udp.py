@@ -11,7 +11,7 @@ import zlib
 import numpy as np
 import pytest
 
-from pkmctl.hardware.interface import DriveConfig, HardwareError, HardwareInterface
+from pkmctl.hardware.interface import DriveConfig, HardwareError, HardwareInfo, HardwareInterface, Lifecycle
 from pkmctl.hardware.protocol import VERSION, Packet, PacketType, pack, unpack
 from pkmctl.hardware.udp import SequenceTracker, UdpRobot, parse_address
 from tests.hardware.test_robot_sim import (
@@ -45,7 +45,7 @@ def test_parse_address(text, address):
 
 def test_no_robot_answers():
     port = free_udp_port()
-    robot = UdpRobot("127.0.0.1", port, DRIVES, PERIOD, timeout=0.3)
+    robot = UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD), timeout=0.3)
     t = time.monotonic()
     with pytest.raises(HardwareError, match=f"no simulated robot answered at udp://127.0.0.1:{port}"):
         robot.configure()
@@ -69,8 +69,8 @@ def test_session_reads_at_the_robot_rate_and_torque_acts_one_period_later(compil
         return ("--udp", str(ports[-1]), "--watchdog", "200"), None  # the watchdog is tested apart
 
     def connect():
-        robot = UdpRobot("127.0.0.1", ports[-1], DRIVES, PERIOD)
-        assert isinstance(robot, HardwareInterface) and robot.paced
+        robot = UdpRobot(HardwareInfo(f"127.0.0.1:{ports[-1]}", DRIVES, PERIOD))
+        assert isinstance(robot, HardwareInterface) and robot.capabilities.paced
         return robot
 
     record, stats, robot_stats, t0, compared = comparable_session(robot_args, connect)
@@ -105,9 +105,9 @@ def test_garbage_wrong_version_and_wrong_joints_are_refused_and_counted(udp_robo
     assert reject.values[0] == f"protocol version {VERSION + 1} is not the robot's (version {VERSION})"
     refused = r"refused the session: the robot \(a par2\) has 2 joints, the packet is for"
     with pytest.raises(HardwareError, match=refused):
-        UdpRobot("127.0.0.1", port, [DriveConfig()] * 3, PERIOD).configure()
+        UdpRobot(HardwareInfo(f"127.0.0.1:{port}", [DriveConfig()] * 3, PERIOD)).configure()
     with pytest.raises(HardwareError, match="runs at a period of 0.5 ms, the controller at 2 ms"):
-        UdpRobot("127.0.0.1", port, DRIVES, 0.002).configure()
+        UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, 0.002)).configure()
     stats = process.stop()
     assert stats["refused"] == {"crc": 1, "short": 1, "version": 1, "joints": 1}
     assert stats["invalid"] == 4 and stats["rejected"] == 4
@@ -117,10 +117,10 @@ def test_a_second_controller_is_refused_while_the_first_is_active(udp_robot):
     port, process = udp_robot
     with ControllerProcess("udp", port, HOLD) as first:
         with pytest.raises(HardwareError, match="refused the session: another controller is connected"):
-            UdpRobot("127.0.0.1", port, DRIVES, PERIOD).configure()
+            UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD)).configure()
         first.proc.send_signal(signal.SIGINT)  # a clean exit: deactivate and BYE
         first.proc.communicate(timeout=10)
-    with UdpRobot("127.0.0.1", port, DRIVES, PERIOD) as second:
+    with UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD)) as second:
         second.configure()
         second.activate()
     time.sleep(0.02)  # the robot reads the BYE at its next sync
@@ -135,7 +135,7 @@ def test_injected_faults_match_the_client_counters(compiled):  # noqa: F811
     faults = ["--drop", "0.03", "--duplicate", "0.03", "--reorder", "0.03", "--garbage", "0.03",
               "--delay-ms", "1", "--seed", "7", "--watchdog", "200"]
     with RobotProcess("--udp", str(port), *faults) as process:
-        robot = UdpRobot("127.0.0.1", port, DRIVES, PERIOD)
+        robot = UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD))
         try:
             robot.configure()
             record_session(robot, periods=3000, hold=True)
@@ -163,12 +163,12 @@ def test_injected_faults_match_the_client_counters(compiled):  # noqa: F811
 
 def test_udp_robot_life_cycle(udp_robot):
     port, _ = udp_robot
-    with UdpRobot("127.0.0.1", port, DRIVES, PERIOD) as robot:
+    with UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD)) as robot:
         with pytest.raises(HardwareError, match="read\\(\\) on the robot at udp://.*, which is unconfigured"):
             robot.read(None)
         robot.configure()
         robot.activate()
         robot.write(np.zeros(2))
-        assert robot.phase == "active"
-    assert robot.phase == "closed"
+        assert robot.lifecycle is Lifecycle.ACTIVE
+    assert robot.lifecycle is Lifecycle.FINALIZED
     assert np.isfinite(robot.robot_time())

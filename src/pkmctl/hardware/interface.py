@@ -381,9 +381,11 @@ class HardwareInterface(ABC):
         self.close()
 
     # ---- the callbacks a backend implements
+    @abstractmethod
     def on_configure(self) -> None:
         """Connect and check the robot."""
 
+    @abstractmethod
     def on_activate(self) -> None:
         """Enable every drive."""
 
@@ -407,13 +409,15 @@ class HardwareInterface(ABC):
             Joint-side torques, N·m.
         """
 
+    @abstractmethod
     def on_deactivate(self) -> None:
         """Torque off and every drive disabled."""
 
+    @abstractmethod
     def on_close(self) -> None:
         """Release the connection (after :meth:`on_deactivate` if the backend was active)."""
 
-    def on_error(self, call: str, error: BaseException) -> None:
+    def on_error(self, call: str, error: BaseException) -> None:  # noqa: B027 - most have nothing to undo
         """A callback raised ``error`` (the caller gets it next): release or restore what it needs.
 
         Parameters

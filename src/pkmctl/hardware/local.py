@@ -58,6 +58,12 @@ class SimulatedRobot(HardwareInterface):
         super().__init__(info)
         self._stats["periods"] = 0
 
+    def on_configure(self) -> None:
+        """Nothing to connect to; the robot is ready."""
+
+    def on_close(self) -> None:
+        """Nothing to release."""
+
     def on_activate(self) -> None:
         """Enable every drive through the CiA 402 sequence, one period per controlword."""
         sequencer = Sequencer(self.n_joints, State.OPERATION_ENABLED, self.where,

@@ -51,8 +51,8 @@ def connect(url: str, scenario, *, rated_torque: float | None = None, q_start=No
         return LocalRobot(HardwareInfo.of(scenario),
                           q_start=None if q_start is None else start_position(robot, q_start), paced=paced)
     if scheme == "shm" and rest:
-        from pkmctl.hardware.sim_ports import check_shm_name
         from pkmctl.hardware.shm import ShmRobot
+        from pkmctl.hardware.sim_ports import check_shm_name
 
         return ShmRobot(HardwareInfo.of(scenario, check_shm_name(rest), rated_torque))
     if scheme == "udp" and rest:

@@ -22,7 +22,7 @@ from pkmctl.hardware.ethercat import EtherCATRobot, PysoemBus
 from pkmctl.hardware.ethercat_slave import capture
 from pkmctl.hardware.ethercat_slave.frames import datagrams, ecat_payload
 from pkmctl.hardware.ethercat_slave.port import PRODUCT_CODE, REVISION, VENDOR_ID, drive_name
-from pkmctl.hardware.interface import DriveConfig, Feedback
+from pkmctl.hardware.interface import DriveConfig, Feedback, HardwareInfo
 from pkmctl.hardware.pdo import PdoMapping
 from tests.hardware.ethercat_slave.conftest import SlaveProcess, own_link
 from tests.hardware.test_robot_sim import HOLD, hold_torque
@@ -183,7 +183,7 @@ def test_the_backend_end_to_end_its_wire_captured_and_checked(link, drives, tmp_
         assert recorder.stdout.readline().strip() == "recording"
         with link.entered():
             bus = PysoemBus(link.master)
-            robot = EtherCATRobot(f"ethercat://{link.master}", DRIVES, PERIOD, bus=bus)
+            robot = EtherCATRobot(HardwareInfo(link.master, DRIVES, PERIOD), bus=bus)
             robot.configure()
             try:
                 default = PdoMapping()
@@ -208,8 +208,9 @@ def test_the_backend_end_to_end_its_wire_captured_and_checked(link, drives, tmp_
     assert stats["drives"] == [drive_name("par2", 0), drive_name("par2", 1)]
     # no fault injected: a reply that comes back has every drive's working counter; a reply later than
     # the receive timeout (a busy machine) is a lost frame, counted, and so is the capture's
-    assert stats["wkc_errors"] == 0 and stats["stale"] == stats["lost_frames"] + stats["repeated_samples"]
-    assert stats["fresh"] + stats["stale"] == stats["cycles"] and fresh <= 1000
+    assert stats["wkc_errors"] == 0
+    assert stats["frames_stale"] == stats["lost_frames"] + stats["repeated_samples"]
+    assert stats["frames_fresh"] + stats["frames_stale"] == stats["cycles"] and fresh <= 1000
     frames = capture.read_capture(pcap)
     result = capture.check(frames)
     failed = [c for c in result["checks"] if not c["ok"]]
@@ -262,7 +263,7 @@ def test_a_drive_fault_its_code_its_emergency_and_the_fault_reset(compiled):  # 
     fault = ("--drive-fault-after", "0.05", "--drive-fault-code", "0x2310", "--fault-drive", "1")
     with own_link() as link, SlaveProcess(link, *WIDE_WATCHDOG, *fault), link.entered():
         bus = PysoemBus(link.master)
-        robot = EtherCATRobot(f"ethercat://{link.master}", DRIVES, PERIOD, bus=bus)
+        robot = EtherCATRobot(HardwareInfo(link.master, DRIVES, PERIOD), bus=bus)
         robot.configure()
         try:
             robot.activate()

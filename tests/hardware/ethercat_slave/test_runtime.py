@@ -112,7 +112,7 @@ def test_table4_dm_over_the_virtual_link_tracks_as_simulated(compiled, link, tmp
     assert run["t"].size == 2400 and run.meta["source"] == "robot" and run.meta["timing"]["paced"]
     stats = run.meta["hardware_statistics"]
     assert stats["distributed_clocks"] and stats["bus"]["sync_mode_refused"] == 0
-    assert stats["expected_wkc"] == 6 and stats["cycles"] == stats["fresh"] + stats["stale"]
+    assert stats["expected_wkc"] == 6 and stats["cycles"] == stats["frames_fresh"] + stats["frames_stale"]
     assert robot["robot"]["watchdog_trips"] == 0 and robot["sync0_cycle_ns"] == 500_000
     assert all(e["state"] == "INIT" for e in robot["escs"])  # the session closed the bus
 
@@ -142,8 +142,8 @@ def test_faulty_frames_are_stale_samples_counted_within_the_budget_and_trip_beyo
     # session's stale reads are among those the backend counted (lost, short, or a repeated sample).
     assert client["wkc_errors"] >= injected["bad_wkc"]
     assert client["lost_frames"] >= injected["dropped"] + injected["late"]
-    assert client["stale"] == client["lost_frames"] + client["wkc_errors"] + client["repeated_samples"]
-    assert 0 < stale <= min(WITHIN, client["stale"])
+    assert client["frames_stale"] == client["lost_frames"] + client["wkc_errors"] + client["repeated_samples"]
+    assert 0 < stale <= min(WITHIN, client["frames_stale"])
 
     tight = 3
     with SlaveProcess(link, "--drop-frames", "0.02", "--seed", "7", "--watchdog", ROBOT_WATCHDOG):
