@@ -13,6 +13,7 @@ import pytest
 
 from pkmctl import load_scenario, simulate
 from pkmctl.errors import ScenarioError
+from pkmctl.hardware.interface import Capabilities
 from pkmctl.hardware.local import LocalRobot
 from pkmctl.observers import LeadLag
 from pkmctl.run import Run
@@ -160,3 +161,31 @@ def test_the_warm_up_calls_the_period_with_every_type_the_session_will(monkeypat
     result = Recorded(sc, LocalRobot(sc, q_start=np.array([2.0, 1.0]))).run()  # soft start, HGO, return
     assert result.outcome == "completed"
     assert calls["session"] <= calls["warm-up"]  # nothing the session calls is compiled on the clock
+
+
+class _Blind(LocalRobot):
+    """The local robot declaring it cannot show its true state."""
+
+    capabilities = Capabilities(paced=False, true_state=False)
+
+
+class _Clocked(LocalRobot):
+    """The local robot declaring a clock of its own, whose period 0 was at ``t0``."""
+
+    capabilities = Capabilities(paced=True, robot_time=True, true_state=True)
+    t0 = 1_000_000_123
+
+    def robot_time(self) -> int:
+        return self.t0
+
+
+def test_the_session_uses_what_the_robot_declares_it_can_do():
+    sc = load_scenario("table4_dm", ["trajectory.cycles=1"])
+    plain, blind = Session(sc, LocalRobot(sc)).run(), Session(sc, _Blind(sc)).run()
+    assert "x" in plain.session.signals and "x" not in blind.session.signals  # true state: logged or not
+    np.testing.assert_array_equal(plain.session["q_m"], blind.session["q_m"])
+    assert plain.timing["paced"] is False
+    session = Session(sc, _Clocked(sc), RuntimeOptions(phase=0.25))
+    pacer, period = session._pacer(), round(sc.simulation.Ts * 1e9)
+    assert (pacer.deadline(0) - _Clocked.t0) % period == period // 4  # the robot's syncs, plus the phase
+    assert Session(sc, LocalRobot(sc))._pacer() is None  # an unpaced robot: no clock

@@ -466,7 +466,7 @@ class EtherCATRobot(HardwareInterface):
         while True:
             fresh = self._exchange(sequencer.controlwords(self.states, self._ready()))
             if fresh:
-                if sequencer.settled(self.states, self._ready()):
+                if not sequencer.late(self.states, self._ready()):
                     return
                 if not reset_new_faults:
                     sequencer.check_faults(self.states)

@@ -1,8 +1,9 @@
 """The ``local`` backend: the scenario's simulated plant, stepped in this process at each write.
 
-It is deterministic and needs no clock (``paced = False``: the runtime does not sleep for it), so a
-real-time run against it is reproducible and fast, for tests. It is built so that the runtime's
-experiment against it **equals** :func:`pkmctl.loop.simulate` of the same scenario, bit for bit:
+It is deterministic and needs no clock (it declares ``Capabilities(paced=False)``: the runtime does not
+sleep for it), so a real-time run against it is reproducible and fast, for tests. It is built so that
+the runtime's experiment against it **equals** :func:`pkmctl.loop.simulate` of the same scenario, bit
+for bit:
 
 * :meth:`~LocalRobot.read` samples the plant exactly as the simulated encoder does,
   ``counts = floor(q/Δ + 0.5)``, so that the runtime's ``q_m = Δ·counts`` is the simulation's
@@ -70,7 +71,7 @@ class SimulatedRobot(HardwareInterface):
                               lambda i: f"drive {i} is {self._drive[i].state.label}")
         for _ in range(ENABLE_ATTEMPTS):
             states = [d.state for d in self._drive]
-            if sequencer.settled(states):
+            if not sequencer.late(states):
                 return
             for d, cw in zip(self._drive, sequencer.controlwords(states), strict=True):
                 d.command(cw)

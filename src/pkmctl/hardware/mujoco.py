@@ -22,9 +22,9 @@ class MujocoRobot(SimulatedRobot):
     scenario's encoder model, as the simulated encoder reads them); :meth:`write` saturates the joint
     torque to ``plant.tau_max``, delays it by ``plant.delay_samples`` periods (and by
     ``plant.compute_delay`` of a period) and applies it for one control period in MuJoCo's own
-    timesteps. Each motor has a CiA 402 :class:`~pkmctl.hardware.drive.VirtualDrive`: torque is
-    applied only in *operation enabled*, otherwise the brakes hold the robot. ``paced = False``: the
-    runtime does not sleep for it.
+    timesteps. Each motor has a CiA 402 :class:`~pkmctl.hardware.drive.VirtualDrive`: torque is applied
+    only in *operation enabled*, otherwise the brakes hold the robot. It is not paced
+    (``Capabilities(paced=False)``): the runtime does not sleep for it.
 
     Parameters
     ----------

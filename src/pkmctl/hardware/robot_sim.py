@@ -44,25 +44,25 @@ controller (the same one or a new one) then re-enables them. The brake acts on t
 (a simulation's privilege). A plant that leaves its valid configurations faults the drives with
 0xFF01.
 
-**Shared memory** (:class:`ShmPort`): the robot creates the block ``/dev/shm/NAME`` (refusing a name
-that exists), writes its header, publishes the feedback block each sync and reads the command block;
-it removes the block and the controllers' lock file at exit, on SIGINT and SIGTERM too.
+**Shared memory** (:class:`~pkmctl.hardware.sim_ports.ShmPort`): the robot creates the block
+``/dev/shm/NAME`` (refusing a name that exists), writes its header, publishes the feedback block each
+sync and reads the command block; it removes the block and the controllers' lock file at exit, on SIGINT
+and SIGTERM too.
 
-**UDP** (:class:`UdpPort`): bound to 127.0.0.1 unless another host is given explicitly. One controller
-holds the session: its ``HELLO`` is answered ``WELCOME`` (period, encoder); a ``HELLO`` from another
-address while that controller is active (a fresh command or its ``HELLO`` within the watchdog) gets
-``REJECT "another controller is connected"``. Packets of another version or joint count and garbage
-(bad size, magic or CRC) are refused and counted, and answered by a ``REJECT`` with the reason unless
-they come from the session's own controller (whose packets were damaged on the way). ``BYE`` ends the
-session. Feedback goes to the session's controller each sync.
+**UDP** (:class:`~pkmctl.hardware.sim_ports.UdpPort`): bound to 127.0.0.1 unless another host is given
+explicitly. One controller holds the session: its ``HELLO`` is answered ``WELCOME`` (period, encoder); a
+``HELLO`` from another address while that controller is active (a fresh command or its ``HELLO`` within
+the watchdog) gets ``REJECT "another controller is connected"``. Packets of another version or joint
+count and garbage (bad size, magic or CRC) are refused and counted, and answered by a ``REJECT`` with
+the reason unless they come from the session's own controller (whose packets were damaged on the way).
+``BYE`` ends the session. Feedback goes to the session's controller each sync.
 
-**Fault injection** (:class:`FaultInjector`, UDP only, seeded): applied to the feedback packets the
-robot sends and to the command packets it receives (session packets pass untouched): a drop
-probability, a garbage probability (random bytes in place of the packet), a duplicate probability
-(sent twice), a reorder probability (swapped with the next packet) and an added delay (every packet
-released ``delay_ms`` later, in order, at the first sync after it is due). Every injected fault is
-counted in the statistics.
-"""
+**Fault injection** (:class:`~pkmctl.hardware.packet_faults.FaultInjector`, UDP only, seeded): applied
+to the feedback packets the robot sends and to the command packets it receives (session packets pass
+untouched): a drop probability, a garbage probability (random bytes in place of the packet), a duplicate
+probability (sent twice), a reorder probability (swapped with the next packet) and an added delay (every
+packet released ``delay_ms`` later, in order, at the first sync after it is due). Every injected fault
+is counted in the statistics. """
 
 from __future__ import annotations
 
@@ -300,8 +300,8 @@ def _log_path(log) -> Path | None:
 
 def write_robot_log(path: Path, robot: SimulatedRobot, formats=("npz",),
                     timing: dict | None = None) -> list[Path]:
-    """Write the robot's own log (:class:`Trace`, its events and statistics, its timing) to ``path``
-    in each of ``formats`` (the suffix changed), atomically.
+    """Write the robot's own log (:class:`~pkmctl.hardware.sim_robot.Trace`, its events and statistics,
+    its timing) to ``path`` in each of ``formats`` (the suffix changed), atomically.
 
     Parameters
     ----------

@@ -4,8 +4,8 @@ backend that has drives (the simulated robots in this process, ``shm``, ``udp``,
 :func:`next_controlword` walks the transition table of :mod:`pkmctl.hardware.cia402` toward a
 target state: from *switch on disabled* to *operation enabled* the commands shutdown (0x06),
 switch on (0x07) and enable operation (0x0F); from *fault* a fault reset (0x80, on a rising edge of
-bit 7) first. :class:`Sequencer` applies it to every drive once per sample, tells when every drive
-has settled, refuses a fault that occurs after a drive obeyed commands (a fault present when the
+bit 7) first. :class:`Sequencer` applies it to every drive once per sample, tells which drives
+have not settled yet, refuses a fault that occurs after a drive obeyed commands (a fault present when the
 sequence starts is reset) and names each late drive when the sequence times out. How the
 controlwords reach the drives and how long a backend waits is the backend's (its transport).
 """
@@ -142,20 +142,8 @@ class Sequencer:
             self.previous[i] = next_controlword(state, goal, self.previous[i])
         return list(self.previous)
 
-    def settled(self, states: Sequence[State | None], ready: Sequence[bool] | None = None) -> bool:
-        """Whether every drive is at the target (and, to be enabled, ready).
-
-        Parameters
-        ----------
-        states : sequence of State or None
-            Each drive's state.
-        ready : sequence of bool, optional
-            Whether each drive may be enabled (default: all).
-        """
-        return not self.late(states, ready)
-
     def late(self, states: Sequence[State | None], ready: Sequence[bool] | None = None) -> list[int]:
-        """The drives not yet at the target, or at it but not ready.
+        """The drives not yet at the target, or at it but not ready (none: the sequence is done).
 
         Parameters
         ----------

@@ -6,7 +6,8 @@ publishes feedback ``k`` at its sync ``t_k`` and applies, from sync ``k + 1``, t
 written before it (one period of delay, as a CiA 402 drive in cyclic synchronous torque mode).
 
 :class:`ShmRobot` is the controller's side (:class:`~pkmctl.hardware.interface.HardwareInterface`,
-``paced = True``: the runtime keeps time, the robot does not wait for it):
+``Capabilities(paced=True, robot_time=True)``: the runtime keeps time, aligned on the robot's syncs;
+the robot does not wait for it):
 
 * :meth:`~ShmRobot.configure` attaches to the block (without handing it to Python's resource tracker,
   which would remove the robot's memory when this process ends), checks its header against the
@@ -17,15 +18,15 @@ written before it (one period of delay, as a CiA 402 drive in cyclic synchronous
   counter is newer than the last one read (stale reads are counted);
 * :meth:`~CyclicClient.write` is a sequence-locked write of the command block: the counter answered
   (that of the last feedback read), the time, this process's pid, *enable operation* and the torques;
-* :meth:`~CyclicClient.activate` and :meth:`~CyclicClient.deactivate` step every drive through the
-  CiA 402 state machine (:func:`~pkmctl.hardware.cia402.next_controlword`), one controlword per robot
+* :meth:`~CyclicClient.on_activate` and :meth:`~CyclicClient.on_deactivate` step every drive through
+  the CiA 402 state machine (:class:`~pkmctl.hardware.sequencer.Sequencer`), one controlword per robot
   period, with zero torque, within a timeout; activation resets a fault (e.g. the robot's watchdog
   tripped when a previous controller died);
 * :meth:`~CyclicClient.robot_time` is the robot's period-0 sync time on ``CLOCK_MONOTONIC``, so that
   the runtime can set its deadlines at the robot's syncs plus a phase.
 
-:class:`CyclicClient` holds what the ``shm`` and ``udp`` backends share: the life cycle, the drive
-stepping, freshness and the sample's fields.
+:class:`CyclicClient` holds what the ``shm`` and ``udp`` backends share: the drive stepping, freshness
+and the sample's fields (the life cycle is :class:`~pkmctl.hardware.interface.HardwareInterface`'s).
 """
 
 from __future__ import annotations
@@ -152,7 +153,7 @@ class CyclicClient(HardwareInterface):
             self._receive()
             if self._counter >= 0 and self._counter != answered:
                 states = self._states()
-                if sequencer.settled(states):
+                if not sequencer.late(states):
                     return
                 if target is State.OPERATION_ENABLED:
                     sequencer.check_faults(states)
