@@ -55,9 +55,11 @@ def test_the_backend_reads_counts_holds_on_brakes_and_faults_when_thrown_out_of_
     robot = MujocoRobot(sc)
     feedback = Feedback(2)
     q_start = robot.true_state[:2]
+    robot.configure()
     assert robot.read(feedback) and feedback.fresh
     np.testing.assert_array_equal(feedback.counts, np.floor(q_start / robot.drives[0].joint_per_count + 0.5))
-    robot.write(np.array([400.0, -400.0]))  # not enabled: the brakes hold it
+    with pytest.raises(HardwareError, match=r"write\(\) on the MuJoCo robot, which is inactive"):
+        robot.write(np.array([400.0, -400.0]))  # not enabled: refused, the brakes hold it
     np.testing.assert_array_equal(robot.true_state[:2], q_start)
     robot.activate()
     for _ in range(400):

@@ -84,9 +84,12 @@ from pkmctl.errors import PkmctlError
 from pkmctl.hardware.interface import HardwareError
 from pkmctl.hardware.packet_faults import FaultConfig
 from pkmctl.hardware.sim_ports import RobotPort, ShmPort, UdpPort, check_shm_name
-from pkmctl.hardware.sim_robot import SimulatedRobot
+from pkmctl.hardware.sim_robot import WATCHDOG_FAULT, SimulatedRobot
 from pkmctl.hardware.udp import parse_address
 from pkmctl.signals import handled
+
+__all__ = ["WATCHDOG_FAULT", "FaultConfig", "SimulatedRobot", "build_parser", "check_shm_name", "main",
+           "read_robot_log", "serve", "write_robot_log"]
 
 FIFO_SPIN = 0.6
 """Under ``SCHED_FIFO`` the robot spins through this fraction of each period (it sleeps the rest, so
