@@ -80,7 +80,7 @@ def test_the_memory_survives_a_controller_that_exits(shm_robot):
     """Attaching must not hand the robot's block to the controller's resource tracker."""
     name, process = shm_robot
     script = textwrap.dedent(f"""
-        from pkmctl.hardware.interface import DriveConfig
+        from pkmctl.hardware.interface import DriveConfig, HardwareInfo
         from pkmctl.hardware.shm import ShmRobot
         robot = ShmRobot(HardwareInfo({name!r}, [DriveConfig(8192, 21.0)] * 2, 0.0005))
         robot.configure()
@@ -100,7 +100,7 @@ def test_a_second_controller_is_refused(shm_robot):
     name, _ = shm_robot
     script = textwrap.dedent(f"""
         import sys
-        from pkmctl.hardware.interface import DriveConfig, HardwareError
+        from pkmctl.hardware.interface import DriveConfig, HardwareError, HardwareInfo
         from pkmctl.hardware.shm import ShmRobot
         robot = ShmRobot(HardwareInfo({name!r}, [DriveConfig(8192, 21.0)] * 2, 0.0005))
         try:
@@ -140,7 +140,8 @@ def test_life_cycle_is_enforced(shm_robot):
         with pytest.raises(HardwareError, match="configure\\(\\) it first"):
             robot.activate()
         robot.configure()
-        with pytest.raises(HardwareError, match="write\\(\\) on robot shm://.*, which is configured"):
+        refused = "write\\(\\) on robot shm://.*, which is inactive; activate\\(\\) it first"
+        with pytest.raises(HardwareError, match=refused):
             robot.write(np.zeros(2))
         robot.activate()
         with pytest.raises(HardwareError, match="non-finite torque"):
