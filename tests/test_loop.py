@@ -87,7 +87,8 @@ def test_a_batch_gives_exactly_the_single_runs_and_keeps_failures_apart():
 def test_the_measured_task_position_is_the_dgm_of_the_logged_joints(kind):
     from pkmctl.experiments import paper_scenario
     from pkmctl.experiments.cartesian import robot_scenario
-    from pkmctl.loop import measured_positions, prepare, run_compiled, task_positions
+    from pkmctl.loop import prepare, run_compiled
+    from pkmctl.run import measured_positions, task_positions
 
     sc = (paper_scenario("table4_dm", ["trajectory.cycles=1"]) if kind == "par2"
           else robot_scenario(kind, "dual_mode", "high_gain", cycles=1))

@@ -48,6 +48,7 @@ from pkmctl.kernels import (
 from pkmctl.period import control_period_aux
 from pkmctl.plant.auxiliary import NO_AUX, AuxPacked, read_aux
 from pkmctl.plant.sensors import read_angle, start_encoder
+from pkmctl.run import assemble_run
 from pkmctl.schema import derived
 from pkmctl.supervisor import STOPPED as SUPERVISOR_STOPPED
 from pkmctl.supervisor import TORQUE_OFF as SUPERVISOR_TORQUE_OFF
@@ -754,104 +755,3 @@ def _compiled_plant(scenario) -> None:
 
         raise ScenarioError("plant.model = 'mujoco' runs MuJoCo behind simulated drives: use "
                             "pkmctl.simulate (pkmctl.simulation), not pkmctl.loop.simulate")
-
-
-def _task_positions(robot, q: np.ndarray) -> np.ndarray:
-    from pkmctl.errors import KinematicsError
-    from pkmctl.robots import model
-
-    X = np.empty((q.shape[0], len(robot.axes)))
-    status = model.dgm_batch(robot.packed(), q, X)
-    bad = np.flatnonzero(status)
-    if bad.size:
-        raise KinematicsError(f"configuration q = {tuple(np.round(q[bad[0]], 6))} rad "
-                              f"{robot.status_text(status[bad[0]])}", index=int(bad[0]))
-    return X
-
-
-def run_meta(prepared: PreparedRun, ref=None) -> dict:
-    """The JSON-ready description every Run of ``prepared`` carries, simulated or from a robot."""
-    scenario, robot = prepared.scenario, prepared.robot
-    ref = prepared.reference if ref is None else ref
-    ctrl, obs = scenario.controller, scenario.observer
-    return {
-        "scenario": scenario.to_dict(), "name": scenario.name, "robot": robot.kind,
-        "controller": prepared.controller.name, "observer": prepared.observer.name,
-        "controller_state_names": list(prepared.controller.state_names),
-        "observer_state_names": list(prepared.observer.state_names),
-        "plant_state_names": list(prepared.plant.state_names),
-        "vibration": prepared.vibration.name, "vibration_state_names": list(prepared.vibration.state_names),
-        "gains_at": getattr(ctrl, "gains_at", None), "oracle_velocity": bool(obs.oracle),
-        "peak_g_requested": ref.peak_g_requested, "peak_g_sampled": ref.peak_g_sampled,
-        "peak_g_analytic": ref.peak_g_analytic, "max_condition": ref.max_condition,
-        "stop_windows": ref.stop_windows.tolist(), "encoder_resolution_rad": prepared.delta,
-        "dwell_windows": ref.dwell_windows.tolist(),
-        "plant": prepared.plant.name, "tau_max": prepared.tau_max.tolist(), "axes": list(robot.axes),
-        "Ts": scenario.simulation.Ts, "substeps": scenario.plant.substeps,
-        "cycle_time": ref.cycle_time,
-    }
-
-
-def task_positions(robot, q: np.ndarray) -> np.ndarray:
-    """DGM of every row of ``q`` (N, n), m; KinematicsError naming the first singular row."""
-    return _task_positions(robot, q)
-
-
-def measured_positions(prepared: PreparedRun, logs: dict) -> np.ndarray:
-    """``DGM(q_m)`` of every period, m: the loop's log of the supervisor's own evaluation when it
-    checked every period of the run and never tripped (then every configuration was regular), else
-    computed again from the logged joints (raising KinematicsError at the first singular one).
-    Either way the same compiled DGM on the same angles: the same numbers."""
-    from pkmctl.supervisor import RUN, SupervisorPacked, SupervisorState
-
-    sp, sst = prepared.supervisor[0], logs.get("supervisor_state")
-    if ("X_measured" in logs and sst is not None and sp[SupervisorPacked.ENABLED] > 0.0
-            and sst[SupervisorState.MODE] == RUN and sst[SupervisorState.TRIPS_SEEN] == 0.0):
-        return logs["X_measured"]
-    return _task_positions(prepared.robot, logs["q_m"])
-
-
-@kernel
-def _column_block(a, lo, hi):
-    """Columns ``lo:hi`` of the 2-D ``a`` as a new C-contiguous array (numpy's strided copy of a few
-    columns costs five times as much)."""
-    out = np.empty((a.shape[0], hi - lo))
-    for k in range(a.shape[0]):
-        for j in range(lo, hi):
-            out[k, j - lo] = a[k, j]
-    return out
-
-
-def assemble_run(prepared: PreparedRun, logs: dict[str, np.ndarray]):
-    """Turn raw logs into a :class:`~pkmctl.run.Run` with task-space signals and metadata."""
-    from pkmctl.run import Run, finite_signals
-    from pkmctl.supervisor import trip_report
-    from pkmctl.vibration.stage import aux_signals
-
-    scenario, robot, ref = prepared.scenario, prepared.robot, prepared.reference.head(logs["periods"])
-    logs = {k: v[:logs["periods"]] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == prepared.periods
-            else v for k, v in logs.items()}
-    n = robot.n_joints
-    x = logs["x"]
-    q, qdot = _column_block(x, 0, n), _column_block(x, n, 2 * n)
-    X_measured = measured_positions(prepared, logs)
-    X_true = _task_positions(robot, q)
-    signals = {
-        "t": ref.t, "X_d": ref.X, "Xdot_d": ref.Xd, "Xddot_d": ref.Xdd,
-        "q_d": ref.q, "qdot_d": ref.qd, "qddot_d": ref.qdd,
-        "x": x, "q": q, "qdot": qdot, "q_m": logs["q_m"], "qdot_hat": logs["qdot_hat"],
-        "tau_cmd": _column_block(logs["tau_all"], 0, n), "tau": _column_block(logs["tau_all"], n, 2 * n),
-        "controller_state": logs["controller_state"], "observer_state": logs["observer_state"],
-        "supervisor_mode": logs["supervisor_mode"], "X_measured": X_measured, "X_true": X_true,
-        "e_X_measured": ref.X - X_measured, "e_X_true": ref.X - X_true,
-    }
-    if x.shape[1] >= 4 * n:  # a flexible plant: the motor side after the arm side
-        signals["theta_m"] = _column_block(x, 2 * n, 3 * n)
-        signals["theta_m_dot"] = _column_block(x, 3 * n, 4 * n)
-    signals.update(aux_signals(prepared, logs))  # auxiliary channels; a bending plant's motor side
-    signals = finite_signals(signals)  # a NaN command the supervisor stopped: kept as 0, flagged
-    meta = run_meta(prepared, ref)
-    meta["vibration"] = prepared.vibration.name
-    meta["safety"] = {"mode": scenario.safety.in_simulation,
-                      "trip": trip_report(logs["supervisor_state"], scenario.simulation.Ts)}
-    return Run(signals, meta)

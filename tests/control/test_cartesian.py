@@ -23,9 +23,10 @@ from pkmctl.control.task_space import centre_scales, check_square, gravity_vecto
 from pkmctl.errors import ScenarioError
 from pkmctl.experiments import paper_scenario
 from pkmctl.experiments.cartesian import robot_scenario
-from pkmctl.loop import assemble_run, prepare, run_compiled, simulate
+from pkmctl.loop import prepare, run_compiled, simulate
 from pkmctl.robots import Delta, FiveBar, FiveBarDynamics, Par2
 from pkmctl.robots.base import G_EARTH
+from pkmctl.run import assemble_run
 
 ROBOTS = {"par2": Par2(), "five_bar": FiveBar(),
           "five_bar_vertical": FiveBar(dynamics=FiveBarDynamics(plane="vertical")), "delta": Delta()}

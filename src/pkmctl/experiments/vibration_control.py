@@ -29,11 +29,12 @@ from pkmctl.experiments import paper_scenario
 from pkmctl.experiments.runs import figure_links
 from pkmctl.experiments.vibrations import dwell_oscillation
 from pkmctl.figures import legend_below
-from pkmctl.loop import assemble_run, prepare, run_compiled
+from pkmctl.loop import prepare, run_compiled
 from pkmctl.lti import StateSpace, band_pass_weight
 from pkmctl.output import markdown_table, write_json
 from pkmctl.plant.auxiliary import AuxPacked
 from pkmctl.plotting import save_figure, subplots
+from pkmctl.run import assemble_run
 from pkmctl.vibration import VIBRATION
 
 F_BEND = 40.0

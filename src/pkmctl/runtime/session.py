@@ -225,7 +225,7 @@ class _Work:
 def _joint_path(robot, q0: np.ndarray, q1: np.ndarray, Ts: float, speed: float, hold: float) -> np.ndarray:
     """Reference rows of a rest-to-rest quintic in joint space from ``q0`` to ``q1`` (peak speed
     ``speed`` rad/s, at least 0.5 s), then ``hold`` s at ``q1``; task columns from the DGM."""
-    from pkmctl.loop import task_positions
+    from pkmctl.run import task_positions
 
     dq = np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
     T = max(0.5, 1.875 * np.abs(dq).max() / speed)  # the quintic's peak speed is 15/8·Δq/T
@@ -456,7 +456,7 @@ class Session:
 
     def _open_ring(self, phases: list[_Phase]) -> None:
         """The telemetry ring of a live stream (none: the off ring), with its record's description."""
-        from pkmctl.loop import run_meta
+        from pkmctl.run import run_meta
         from pkmctl.runtime.kernel import record_signals
 
         if self._live is None:
@@ -835,8 +835,7 @@ class Session:
                              self._signal)
 
     def _experiment_run(self, logs, exp, timing, outcome, trip):
-        from pkmctl.loop import run_meta, task_positions
-        from pkmctl.run import Run
+        from pkmctl.run import Run, run_meta, task_positions
 
         prep = self.prepared
         k = int(exp.sum())
