@@ -21,3 +21,27 @@ def test_a_wait_never_returns_before_its_deadline():
     for k in range(20):
         assert p.wait(k) >= 0
         assert now_ns() >= p.deadline(k)
+
+
+def test_real_time_privileges_are_given_back_and_never_inherited():
+    """After a run the process is on its own scheduling again, and a child started during the run (a
+    live server, a robot process) never inherits the run's SCHED_FIFO."""
+    import os
+    import subprocess
+    import sys
+
+    from pkmctl.clock import realtime_privileges, release_memory_lock, restore_scheduling, scheduling
+
+    saved = scheduling()
+    refused = realtime_privileges(10, cpu=min(os.sched_getaffinity(0)), lock_memory=False)
+    try:
+        if not any("SCHED_FIFO" in r for r in refused):
+            assert os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0) == os.SCHED_FIFO
+            child = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                                   capture_output=True, text=True, check=True)
+            assert int(child.stdout) == os.SCHED_OTHER
+        assert os.sched_getaffinity(0) == {min(saved[2])}
+    finally:
+        restore_scheduling(saved)
+        release_memory_lock()
+    assert scheduling() == saved

@@ -97,8 +97,9 @@ def realtime_privileges(
     """
     refused = []
     if priority is not None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        try:  # children (a live server, a robot process) start on the normal scheduler, never at ours
+            policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+            os.sched_setscheduler(0, policy, os.sched_param(int(priority)))
         except (PermissionError, OSError, AttributeError) as err:
             refused.append(f"SCHED_FIFO priority {priority} ({getattr(err, 'strerror', None) or err})")
     if cpu is not None:
@@ -116,6 +117,29 @@ def realtime_privileges(
 def release_memory_lock() -> None:
     """Undo :func:`realtime_privileges`'s ``mlockall`` (at the end of a run)."""
     _libc().munlockall()
+
+
+def scheduling() -> tuple:
+    """This process's scheduling: ``(policy, priority, CPUs)``, to give back with
+    :func:`restore_scheduling` after :func:`realtime_privileges`."""
+    return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, os.sched_getaffinity(0)
+
+
+def restore_scheduling(saved: tuple) -> None:
+    """Put back the scheduling :func:`scheduling` saved (at the end of a run: a process that runs
+    again, such as a benchmark's next configuration, must not stay at the run's real-time priority).
+
+    Parameters
+    ----------
+    saved : tuple
+        ``(policy, priority, CPUs)`` from :func:`scheduling`.
+    """
+    policy, priority, cpus = saved
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+        os.sched_setaffinity(0, cpus)
+    except OSError:  # dropping a priority needs no privilege; a CPU set taken away meanwhile is kept
+        pass
 
 
 _LATENESS_BINS = 50_000  # 1 µs bins up to 50 ms, and one for beyond

@@ -48,7 +48,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pkmctl.clock import Pacer, now_ns, realtime_privileges, release_memory_lock
+from pkmctl.clock import (
+    Pacer,
+    now_ns,
+    realtime_privileges,
+    release_memory_lock,
+    restore_scheduling,
+    scheduling,
+)
 from pkmctl.errors import ScenarioError
 from pkmctl.hardware.interface import Feedback, HardwareError
 from pkmctl.runtime.kernel import bind, rt_period
@@ -283,6 +290,7 @@ class Session:
         self._warn_now = warn or (lambda text: None)
         self.scenario, self.robot = scenario, robot
         self.options = options or RuntimeOptions()
+        self._scheduling = None  # this process's scheduling before the run's privileges, to give back
         self.prepared = prepare(scenario)
         self.n = self.prepared.n
         self.Ts = scenario.simulation.Ts
@@ -430,6 +438,8 @@ class Session:
                 unanswered = self._disable()  # first: unlocking a large process's memory takes ~50 ms
                 if self.options.cpu is not None or self.options.rt_priority is not None:
                     release_memory_lock()
+                if self._scheduling is not None:
+                    restore_scheduling(self._scheduling)
         return self._result(outcome, message, phases, logs, rows_done, unanswered)
 
     def _prepare_to_enable(self) -> tuple[Feedback, list[_Phase], dict]:
@@ -506,6 +516,7 @@ class Session:
             )
         if o.rt_priority is None and o.cpu is None:
             return []
+        self._scheduling = scheduling()  # given back at the end of the run
         refused = realtime_privileges(o.rt_priority, o.cpu, lock_memory=True)
         return [f"not granted: {', '.join(refused)}"] if refused else []
 

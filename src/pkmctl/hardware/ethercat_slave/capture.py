@@ -184,11 +184,31 @@ def _ts_resolution(body: bytes, order: str) -> int:
 # -- recording --------------------------------------------------------------------------------------
 
 
+def _keep(frames: list, frame: bytes, ancillary) -> None:
+    """Append ``(kernel time stamp ns, frame)`` if ``frame`` is EtherCAT.
+
+    Parameters
+    ----------
+    frames : list
+        The capture so far.
+    frame : bytes
+        One received Ethernet frame.
+    ancillary : list
+        Its ancillary data (``SO_TIMESTAMPNS``).
+    """
+    if ecat_payload(frame) is None:
+        return
+    t = next((struct.unpack("<qq", data[:16]) for level, kind, data in ancillary
+              if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS), None)
+    frames.append((t[0] * 1_000_000_000 + t[1] if t else time.time_ns(), frame))
+
+
 def record(iface: str, path, duration: float | None = None, ready=None) -> tuple[int, int]:
     """Record the EtherCAT frames on ``iface`` into a pcap file until SIGINT, SIGTERM or ``duration``.
 
     The frames are timestamped by the kernel as they arrive (``SO_TIMESTAMPNS``), queued in a large
-    socket buffer and kept in memory; the file is written at the end.
+    socket buffer and kept in memory; at the stop, the frames still queued are read too (a recorder
+    that lags behind the wire keeps the capture's tail), and the file is written.
 
     Parameters
     ----------
@@ -231,14 +251,17 @@ def record(iface: str, path, duration: float | None = None, ready=None) -> tuple
             ready()
         while not stopped and (end is None or time.monotonic() < end):
             try:
-                frame, ancillary, _, _ = sock.recvmsg(65536, space)
+                _keep(frames, *sock.recvmsg(65536, space)[:2])
             except (TimeoutError, InterruptedError):
                 continue
-            if ecat_payload(frame) is None:
+        sock.setblocking(False)  # what arrived before the stop is still queued: a late recorder keeps it
+        while True:
+            try:
+                _keep(frames, *sock.recvmsg(65536, space)[:2])
+            except InterruptedError:
                 continue
-            t = next((struct.unpack("<qq", data[:16]) for level, kind, data in ancillary
-                      if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS), None)
-            frames.append((t[0] * 1_000_000_000 + t[1] if t else time.time_ns(), frame))
+            except (BlockingIOError, TimeoutError):
+                break
         drops = struct.unpack("<II", sock.getsockopt(SOL_PACKET, PACKET_STATISTICS, 8))[1]
     finally:
         for s, handler in zip((signal.SIGINT, signal.SIGTERM), previous, strict=True):
