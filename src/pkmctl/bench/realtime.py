@@ -25,6 +25,7 @@ scenario sets it, and a trip is reported.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -234,12 +235,11 @@ def run_configuration(transport: str, pacing: str, duration: float, live: bool =
     sets = [*MOTION, f"trajectory.cycles={cycles_for(duration)}", *BENCH_SETS]
     scenario = load_scenario(SCENARIO, sets)
     controller_cpu, robot_cpu = _cpus()
-    affinity = os.sched_getaffinity(0)
     options = RuntimeOptions(busy_wait=pacing == "busy", cpu=controller_cpu, force=True,
                              rt_priority=FIFO_PRIORITY if pacing == "fifo" else None)
     stream = None
     try:
-        with BenchRobot(transport, pacing, sets, robot_cpu) as robot, _live(live) as stream:
+        with _restored(), BenchRobot(transport, pacing, sets, robot_cpu) as robot, _live(live) as stream:
             result = Session(scenario, connect(robot.url, scenario), options,
                              live=stream.open if stream else None).run()
             robot_stats = robot.stop()
@@ -248,8 +248,6 @@ def run_configuration(transport: str, pacing: str, duration: float, live: bool =
     except (HardwareError, RuntimeError, PkmctlError) as err:  # a configuration that could not run: said
         return {"transport": transport, "pacing": pacing, "pacing_text": PACING_TEXT[pacing], "live": live,
                 "outcome": "failed", "message": str(err), "trip": None, "error": str(err)}
-    finally:
-        os.sched_setaffinity(0, affinity)
     s = result.session
     exp = np.asarray(s["phase"]) == EXPERIMENT
     return {"transport": transport, "pacing": pacing, "pacing_text": PACING_TEXT[pacing], "live": live,
@@ -264,10 +262,26 @@ def run_configuration(transport: str, pacing: str, duration: float, live: bool =
                       "frame_service_us": robot_stats.get("cyclic_service_us")}}
 
 
+@contextlib.contextmanager
+def _restored():
+    """This thread's CPU affinity and scheduling policy put back on leaving.
+
+    A session pins the process to its CPU and, asked to, puts it at a ``SCHED_FIFO`` priority, and
+    leaves both set after its run: without this, every later configuration would run at the
+    priority of the last ``fifo`` one (a "sleep + spin" run at ``SCHED_FIFO``), and every process it
+    starts (the robot, the live stream's server) would inherit it.
+    """
+    affinity = os.sched_getaffinity(0)
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, affinity)
+        os.sched_setscheduler(0, policy, param)
+
+
 def _live(live: bool):
     """A live stream on a free loopback port (nobody watching), or nothing."""
-    import contextlib
-
     if not live:
         return contextlib.nullcontext()
     from pkmctl.telemetry.live import LiveStream
@@ -321,7 +335,9 @@ def run(duration: float = 60.0, transports=DEFAULT_TRANSPORTS, pacings=PACINGS, 
 def live_comparison(runs: list[dict]) -> list[dict]:
     """Per configuration, the runs with the live stream against those without: the medians of their
     compute p50 and p99.9 and of their lateness p99.9 (µs), the spread of the runs without (max − min),
-    the records dropped by a full ring and the records the server read.
+    the records dropped by a full ring and the records the server read. Only the runs that completed
+    are compared (one a reflex stopped after a few periods measured its start, not the loop); those
+    that did not are counted.
 
     Parameters
     ----------
@@ -330,9 +346,14 @@ def live_comparison(runs: list[dict]) -> list[dict]:
     """
     out = []
     for key in dict.fromkeys((r["transport"], r["pacing"]) for r in runs):
-        group = [r for r in runs if (r["transport"], r["pacing"]) == key and "error" not in r]
-        off, on = ([r for r in group if r["live"] is flag] for flag in (False, True))
+        group = [r for r in runs if (r["transport"], r["pacing"]) == key]
+        stopped = [sum(r["live"] is flag and r["outcome"] != "completed" for r in group)
+                   for flag in (False, True)]
+        off, on = ([r for r in group if r["live"] is flag and r["outcome"] == "completed"]
+                   for flag in (False, True))
         if not off or not on:
+            out.append({"transport": key[0], "pacing": key[1], "runs_without": len(off), "runs_with": len(on),
+                        "not_completed": stopped})
             continue
 
         def med(rs, what, stat):
@@ -341,6 +362,7 @@ def live_comparison(runs: list[dict]) -> list[dict]:
         tel = [r["telemetry"] for r in on]
         out.append({
             "transport": key[0], "pacing": key[1], "runs_without": len(off), "runs_with": len(on),
+            "not_completed": stopped,
             "compute_p50_us": [med(off, "compute", "p50_us"), med(on, "compute", "p50_us")],
             "compute_p99_9_us": [med(off, "compute", "p99_9_us"), med(on, "compute", "p99_9_us")],
             "compute_p50_difference_us": med(on, "compute", "p50_us") - med(off, "compute", "p50_us"),
@@ -513,10 +535,18 @@ def live_text(report: dict) -> str:
              f"{cost['off_ns']:.0f} ns into the off ring: {cost['difference_ns']:.0f} ns more (target "
              f"≤ {LIVE_TARGET_US * 1e3:.0f} ns).\n"]
     for c in report["live"]:
+        what = f"* {c['transport']}, {PACING_TEXT[c['pacing']]}"
+        stopped = "" if not any(c["not_completed"]) else (
+            f" (not completed, left out: {c['not_completed'][0]} without, {c['not_completed'][1]} with)")
+        if "compute_p50_us" not in c:
+            lines.append(f"{what}: not compared: {c['runs_without']} runs without and {c['runs_with']} with "
+                         f"the stream completed{stopped}.")
+            continue
         (c0, c1), (l0, l1) = c["compute_p50_us"], c["lateness_p99_9_us"]
-        lines.append(f"* {c['transport']}, {PACING_TEXT[c['pacing']]}: compute p50 {c0:.2f} → {c1:.2f} µs "
-                     f"({c['compute_p50_difference_us']:+.2f} µs), lateness p99.9 {l0:.0f} → {l1:.0f} µs "
-                     f"(spread of the runs without: {c['lateness_p99_9_spread_without_us']:.0f} µs), "
+        lines.append(f"{what}: {c['runs_without']} and {c['runs_with']} runs{stopped}, compute p50 {c0:.2f} "
+                     f"→ {c1:.2f} µs ({c['compute_p50_difference_us']:+.2f} µs), lateness p99.9 {l0:.0f} → "
+                     f"{l1:.0f} µs (spread of the runs without: "
+                     f"{c['lateness_p99_9_spread_without_us']:.0f} µs), "
                      f"missed {c['missed_deadlines'][0]} → {c['missed_deadlines'][1]}; records "
                      f"{c['records']}, dropped {c['dropped']}, read by the server {c['server_read']}.")
     return "\n".join(lines) + "\n\n"

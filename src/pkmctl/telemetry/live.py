@@ -14,7 +14,9 @@ read by the server).
 Nothing here can slow the loop: a server that falls behind, or is not scheduled, lets the ring fill,
 and the loop then drops its records and counts them (the counts are in the run's timing and its
 exit line); a viewer that is slow is the SDK's business (it drops the oldest messages of that
-viewer's queue). Nothing is buffered for a viewer that is not connected.
+viewer's queue), and one that stops reading altogether neither holds the other viewers back nor
+keeps the server from ending (:func:`_stop`). Nothing is buffered for a viewer that is not
+connected. The server runs on the normal scheduler whatever its parent's (:func:`_normal_scheduling`).
 
 The server binds 127.0.0.1 unless another host is given: the stream has no authentication and no
 encryption, and whoever reaches the port sees the robot's every signal.
@@ -50,6 +52,10 @@ BACKLOG = 1 << 14
 a viewer that is not scheduled for a while (the SDK's default, 1024, is a third of a second)."""
 FLUSH_S = 0.5
 """How long the server stays up after the last record, s: the SDK sends the viewers' queues meanwhile."""
+STOP_TIMEOUT_S = 1.0
+"""How long the server process waits for the SDK's server to stop, s. Its ``stop`` waits for every
+viewer's connection to close, which a viewer that does not read (a stopped process, a full socket)
+never lets happen (foxglove-sdk 0.30): the process then exits without it."""
 START_TIMEOUT_S = 60.0
 """How long the server process may take to bind its port (it imports NumPy, Numba and the SDK)."""
 ATTACH_TIMEOUT_S = 10.0
@@ -344,7 +350,8 @@ def serve(ring_name: str, host: str, port: int, rate: float) -> int:
     """The server process: bind, attach the ring when it appears, publish until SIGTERM; exit code.
 
     Prints ``listening HOST:PORT`` (or ``error REASON``, exit 2) on stdout once bound, and at the
-    end ``stats {…}``: records read, kept (published), messages sent, sequence gaps, the ring's counters.
+    end ``stats {…}``: records read, kept (published), messages sent, sequence gaps, the ring's counters,
+    and whether the SDK's server stopped in time (:func:`_stop`; if not, the process exits at once).
 
     Parameters
     ----------
@@ -357,6 +364,7 @@ def serve(ring_name: str, host: str, port: int, rate: float) -> int:
     rate : float
         Unused here (the loop's description carries it); kept for the command line.
     """
+    _normal_scheduling()  # before the SDK starts its threads: they inherit it
     import foxglove
 
     stop = {"now": False}
@@ -385,9 +393,37 @@ def serve(ring_name: str, host: str, port: int, rate: float) -> int:
         stats["ring"] = ring.counts()
         ring.close()
         time.sleep(FLUSH_S)  # the viewers' queues sent before the server goes
-    server.stop()
+    stats["stopped"] = _stop(server)
     print("stats " + json.dumps(stats), flush=True)
+    if not stats["stopped"]:  # a viewer that does not read holds the SDK's threads: exit without them
+        os._exit(0)
     return 0
+
+
+def _normal_scheduling() -> None:
+    """Put this process on the normal scheduler. Started by a process at a ``SCHED_FIFO`` priority
+    (a loop that asked for one before it started the stream), it would inherit that priority and take
+    the loop's CPU whenever it wakes: a task of equal real-time priority is not preempted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux; or a policy this process may not leave (none known)
+        pass
+
+
+def _stop(server) -> bool:
+    """Stop the SDK's server, waiting at most :data:`STOP_TIMEOUT_S` (see there); whether it stopped.
+
+    Parameters
+    ----------
+    server : foxglove.WebSocketServer
+        The server.
+    """
+    import threading
+
+    stopping = threading.Thread(target=server.stop, name="live-stop", daemon=True)
+    stopping.start()  # the SDK releases the GIL while it waits
+    stopping.join(STOP_TIMEOUT_S)
+    return not stopping.is_alive()
 
 
 def _pump(ring: ringbuf.Ring, context, stop: dict, parent: int, stats: dict) -> None:
