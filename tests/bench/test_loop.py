@@ -2,6 +2,7 @@
 bad options are one line and exit 2 with nothing written."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -52,6 +53,23 @@ def test_rt_bench_over_the_virtual_ethercat_link(tmp_path):
     assert service["frames"] >= run["periods"] and 0 < service["p50"] <= service["max"]
     table = (tmp_path / "rt_timing.md").read_text()
     assert "| ethercat | SCHED_FIFO, sleep + spin |" in table and "Virtual EtherCAT drives" in table
+
+
+def test_a_configuration_leaves_the_scheduler_and_the_cpus_as_it_found_them():
+    """What a session sets for its run (``SCHED_FIFO``, one CPU) does not outlive its configuration:
+    the next one, and the processes it starts (its robot, its live stream's server), begin on the
+    normal scheduler and on every CPU, whatever the one before asked for."""
+    from pkmctl.bench.realtime import _restored
+
+    before = (os.sched_getscheduler(0), os.sched_getaffinity(0))
+    with _restored():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except PermissionError:
+            pytest.skip("SCHED_FIFO refused to this process")
+        os.sched_setaffinity(0, {min(before[1])})
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+    assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -7,11 +7,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import select
+import signal
 import socket
 import struct
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +24,7 @@ from pkmctl import load_scenario
 from pkmctl.telemetry import ring as ringbuf
 from pkmctl.telemetry.live import LiveError, decimation, parse_address
 from tests.cli_server import pkmctl
+from tests.hardware.test_robot_sim import compiled  # noqa: F401  (fixture)
 
 CLI = [sys.executable, "-m", "pkmctl.cli"]
 HEADER = struct.Struct("<BIQ")  # messageData: opcode, subscription id, log time (ns)
@@ -143,13 +148,37 @@ async def _listen(url: str, process: subprocess.Popen) -> dict:
     return {"channels": {c["topic"]: c for c in channels.values()}, "messages": got}
 
 
+def _check_joints(stream: dict, log: dict, Ts: float, d: int) -> None:
+    """``/joints/measured`` of ``stream`` (:func:`_listen`): at 1/(d·Ts) ± 10 % by its stamps, in time
+    order, one message every ``d`` rows of ``log`` (the session's), each equal to the log's row at
+    its stamp (decoded by mcap_ros2 from the schema the server advertised)."""
+    from mcap_ros2._dynamic import generate_dynamic
+
+    channel = stream["channels"]["/joints/measured"]
+    assert (channel["encoding"], channel["schemaEncoding"]) == ("cdr", "ros2msg")
+    decode = generate_dynamic(channel["schemaName"], channel["schema"])[channel["schemaName"]]
+    messages = stream["messages"]["/joints/measured"]
+    stamps = np.array([t for t, _ in messages])
+    assert np.all(np.diff(stamps) > 0)  # in time order
+    rows = np.round(stamps * 1e-9 / Ts).astype(int)
+    assert np.all(rows % d == 0) and rows[-1] < log["t"].size
+    expected = (log["t"].size - 1) // d + 1
+    assert len(messages) >= 0.9 * expected  # a client subscribing late may miss the first messages
+    span = (stamps[-1] - stamps[0]) * 1e-9
+    assert abs((len(messages) - 1) / span - 1 / (d * Ts)) <= 0.1 / (d * Ts)
+    for (t, payload), row in zip(messages, rows, strict=True):
+        msg = decode(payload)
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == t
+        assert msg.position == log["q_m"][row].tolist() and msg.velocity == log["qdot_hat"][row].tolist()
+        assert msg.effort == log["tau_all"][row, 2:].tolist()
+
+
 def test_websocket_client_receives_the_logs_values(tmp_path):
     """``rt --robot local --paced --live``: a WebSocket client gets the joints at 200 Hz (every tenth
     period), in time order, every value equal to the session log's at the same stamp (decoded by
     mcap_ros2 from the schema the server advertised); the loop dropped nothing."""
     pytest.importorskip("foxglove")
     pytest.importorskip("websockets")
-    from mcap_ros2._dynamic import generate_dynamic
 
     port = _free_port()
     out = tmp_path / "rt"
@@ -167,27 +196,164 @@ def test_websocket_client_receives_the_logs_values(tmp_path):
     from pkmctl.telemetry.runfile import read_log
 
     log = read_log(out / "table4_dm_session.npz").signals
-    Ts, d = 5e-4, 10
-    channel = stream["channels"]["/joints/measured"]
-    assert (channel["encoding"], channel["schemaEncoding"]) == ("cdr", "ros2msg")
-    decode = generate_dynamic(channel["schemaName"], channel["schema"])[channel["schemaName"]]
-    messages = stream["messages"]["/joints/measured"]
-    stamps = np.array([t for t, _ in messages])
-    assert np.all(np.diff(stamps) > 0)  # in time order
-    rows = np.round(stamps * 1e-9 / Ts).astype(int)
-    assert np.all(rows % d == 0)
-    expected = (log["t"].size - 1) // d + 1
-    assert len(messages) >= 0.9 * expected  # a client subscribing late may miss the first messages
-    span = (stamps[-1] - stamps[0]) * 1e-9
-    assert abs((len(messages) - 1) / span - 1 / (d * Ts)) <= 0.1 / (d * Ts)
-    for (t, payload), row in zip(messages, rows, strict=True):
-        msg = decode(payload)
-        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == t
-        assert msg.position == log["q_m"][row].tolist() and msg.velocity == log["qdot_hat"][row].tolist()
-        assert msg.effort == log["tau_all"][row, 2:].tolist()
+    _check_joints(stream, log, 5e-4, 10)
     assert "live stream:" in stderr and ", 0 dropped" in stderr
     timing = json.loads((out / "table4_dm_timing.json").read_text())["timing"]
     assert timing["telemetry"]["dropped"] == 0 and timing["telemetry"]["published"] == log["t"].size
+
+
+VIEWER = [sys.executable, str(Path(__file__).with_name("viewer.py"))]
+"""A viewer in its own process (:mod:`tests.telemetry.viewer`)."""
+VIEWER_TIMEOUT_S = 300.0
+
+
+def _viewer(url: str, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([*VIEWER, url, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _receiving(viewer: subprocess.Popen, rt: subprocess.Popen) -> None:
+    """Wait until ``viewer`` says it receives (AssertionError if it, or the run, ends first)."""
+    deadline = time.monotonic() + VIEWER_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if select.select([viewer.stdout], [], [], 0.1)[0]:
+            line = viewer.stdout.readline().strip()
+            assert line == "receiving", (line, viewer.stderr.read() if viewer.poll() is not None else "")
+            return
+        if rt.poll() is not None or viewer.poll() is not None:
+            raise AssertionError(f"the run ({rt.poll()}) or the viewer ({viewer.poll()}) ended before the "
+                                 "viewer received: " + (rt.stderr.read() if rt.poll() is not None else ""))
+    raise AssertionError("the viewer received nothing")
+
+
+def _comparable(folder: Path) -> dict:
+    """The signals of a robot run's two logs (the session's, the experiment's) but its measured times."""
+    from pkmctl.telemetry.runfile import read_log
+
+    return {(log, name): np.asarray(value)
+            for log in ("table4_dm_session.npz", "table4_dm.npz")
+            for name, value in read_log(folder / log).signals.items()
+            if name not in TIMING and not name.startswith("timing_")}
+
+
+RT_LOCAL = ("rt", "table4_dm", "--robot", "local", "--no-status", "--force", "--set",
+            "safety.late_budget=1000000", "--set", "trajectory.cycles=6")
+"""A local robot run that no missed deadline stops (the paced run's on a loaded machine are many)."""
+
+
+def test_a_stopped_viewer_and_a_killed_one_change_nothing(tmp_path):
+    """``rt --paced --live`` at every period (2 kHz) with three viewer processes: one stopped (SIGSTOP)
+    as soon as it receives, its receive buffer 4 KB, so that its socket and then its queue in the
+    server fill; one killed (SIGKILL); one reading the joints. The run completes, its logs are bit for
+    bit those of the run without ``--live`` (but for the times measured); the loop dropped nothing,
+    the server read and published every record and said so; the reading viewer got every record
+    from its first to the last, without a gap: the stopped one held nobody back (it got a fraction)."""
+    pytest.importorskip("foxglove")
+    pytest.importorskip("websockets")
+    port, live, plain = _free_port(), tmp_path / "live", tmp_path / "plain"
+    url = f"ws://127.0.0.1:{port}"
+    rt = subprocess.Popen([*CLI, *RT_LOCAL, "--paced", "--live", f"127.0.0.1:{port}", "--live-rate", "2000",
+                           "--out", str(live)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # 6 cycles: 3.1 s, 6200 records, about 80 000 messages (7 MB) for a viewer of every channel, more
+    # than the stopped viewer's socket (a few MB) and its queue in the server (16384 messages) hold
+    viewers = {"stopped": _viewer(url, "--rcvbuf", "4096"), "killed": _viewer(url),
+               "reading": _viewer(url, "--topics", "/joints/measured,/live/ring")}
+    try:
+        for viewer in viewers.values():
+            _receiving(viewer, rt)
+        viewers["stopped"].send_signal(signal.SIGSTOP)
+        viewers["killed"].kill()
+        _, stderr = rt.communicate(timeout=300)
+        viewers["stopped"].send_signal(signal.SIGCONT)
+        got = {name: json.loads(viewers[name].communicate(timeout=60)[0].splitlines()[-1])
+               for name in ("stopped", "reading")}
+    finally:
+        for process in (*viewers.values(), rt):
+            if process.poll() is None:
+                process.send_signal(signal.SIGCONT)
+                process.kill()
+                process.communicate()
+    assert rt.returncode == 0, stderr
+    assert viewers["killed"].returncode == -signal.SIGKILL
+    res = pkmctl(*RT_LOCAL, "--out", plain, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    streamed, alone = _comparable(live), _comparable(plain)
+    assert streamed.keys() == alone.keys()
+    for key, value in alone.items():
+        np.testing.assert_array_equal(streamed[key], value, err_msg=str(key))
+
+    periods = alone[("table4_dm_session.npz", "t")].size
+    telemetry = json.loads((live / "table4_dm_timing.json").read_text())["timing"]["telemetry"]
+    assert telemetry["offered"] == telemetry["published"] == periods and telemetry["dropped"] == 0
+    server = telemetry["server"]  # the server ended by itself, the stopped viewer still connected
+    assert server["read"] == server["kept"] == periods and server["gaps"] == 0
+    assert f"live stream: {periods} records, 0 dropped" in stderr
+    stamps = np.array(got["reading"]["stamps"])
+    assert np.all(np.diff(stamps) == 500_000) and stamps[-1] == (periods - 1) * 500_000
+    assert stamps.size >= 0.9 * periods
+    # what the stopped viewer's socket held, and the first of its queue: the rest was dropped for it
+    assert got["stopped"]["messages"].get("/joints/measured", 0) < stamps.size
+
+
+def test_rt_against_a_robot_process_streams_the_logs_values(compiled, tmp_path):  # noqa: F811
+    """``rt --robot shm://… --live`` against a ``robot-sim`` process: a WebSocket client gets the
+    controller's joints at 200 Hz ± 10 % (by their stamps), in time order, each equal to the session
+    log's row at its stamp; the loop dropped nothing. Both processes at ``SCHED_FIFO`` on a CPU each
+    where granted, the supervisor's timing budgets widened and the motion at 5 G, as ``pkmctl bench
+    --rt`` runs them, so that a busy machine's late periods are counted rather than stopped."""
+    pytest.importorskip("foxglove")
+    pytest.importorskip("websockets")
+    from pkmctl.bench.realtime import BENCH_SETS, MOTION, ROBOT_WATCHDOG
+    from pkmctl.run import Run
+    from tests.runtime.test_robot_process import CONTROLLER_CPU, _late_machine_failure, _overload, _robot
+
+    sets = [*MOTION, *BENCH_SETS]
+    process, robot_url = _robot("shm", "--watchdog", str(ROBOT_WATCHDOG), *(f"--set={s}" for s in sets))
+    port, out = _free_port(), tmp_path / "rt"
+    args = [*CLI, "rt", "table4_dm", "--robot", robot_url, "--out", str(out), "--no-status", "--force",
+            "--rt-priority", "50", *(["--cpu", CONTROLLER_CPU] if CONTROLLER_CPU is not None else []),
+            "--live", f"127.0.0.1:{port}", *(f"--set={s}" for s in sets)]
+    with process:
+        rt = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            stream = asyncio.run(_listen(f"ws://127.0.0.1:{port}", rt))
+            _, stderr = rt.communicate(timeout=300)
+        finally:
+            if rt.poll() is None:
+                rt.kill()
+                rt.communicate()
+        robot = process.stop()
+    session = Run.load(out / "table4_dm_session.npz")
+    res = subprocess.CompletedProcess(args, rt.returncode, "", stderr)
+    if rt.returncode != 0:  # a late machine's stop: the stream is checked up to it, on what was logged
+        assert _late_machine_failure(res, session) and _overload(session, robot), stderr
+    _check_joints(stream, session.signals, 5e-4, 10)
+    telemetry = json.loads((out / "table4_dm_timing.json").read_text())["timing"]["telemetry"]
+    assert telemetry["published"] == session["t"].size and telemetry["dropped"] == 0
+    assert telemetry["server"]["read"] == session["t"].size
+
+
+SCHEDULERS = """
+import os, sys
+from pkmctl.telemetry.live import LiveStream
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+except PermissionError:
+    sys.exit(3)
+with LiveStream("127.0.0.1:0") as stream:
+    print(os.sched_getscheduler(0), os.sched_getscheduler(stream._process.pid))
+"""
+
+
+def test_the_server_runs_on_the_normal_scheduler_whatever_its_parents():
+    """A stream started by a process at ``SCHED_FIFO`` (a loop that asked for its priority first): the
+    server does not keep the priority it inherits, with which it would take the loop's CPU each time
+    it wakes (a task of equal real-time priority is not preempted)."""
+    pytest.importorskip("foxglove")
+    res = subprocess.run([sys.executable, "-c", SCHEDULERS], capture_output=True, text=True, timeout=300)
+    if res.returncode == 3:
+        pytest.skip("SCHED_FIFO refused to this process")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == [str(os.SCHED_FIFO), str(os.SCHED_OTHER)]
 
 
 def test_port_in_use_and_bad_rates_refused_in_one_line(tmp_path):
@@ -275,7 +441,7 @@ def test_run_live_plays_the_simulation_at_real_time(tmp_path):
     run = Run.load(out / "table4_dm.npz")
     rows = {round(t / 5e-4): i for i, t in enumerate(run["t"])}
     assert f"{run['t'].size} records played at real time, 0 dropped" in stderr
-    for topic, signal in (("/task/error_true", "e_X_true"), ("/joints/true", "q")):
+    for topic, name in (("/task/error_true", "e_X_true"), ("/joints/true", "q")):
         channel = stream["channels"][topic]
         decode = generate_dynamic(channel["schemaName"], channel["schema"])[channel["schemaName"]]
         messages = stream["messages"][topic]
@@ -284,4 +450,4 @@ def test_run_live_plays_the_simulation_at_real_time(tmp_path):
             i = rows[round(t * 1e-9 / 5e-4)]
             msg = decode(payload)
             values = msg.position if topic.startswith("/joints") else [getattr(msg, f) for f in ("x", "z")]
-            assert values == run[signal][i].tolist()
+            assert values == run[name][i].tolist()
