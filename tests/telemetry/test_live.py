@@ -322,6 +322,7 @@ def test_rt_against_a_robot_process_streams_the_logs_values(compiled, tmp_path):
                 rt.kill()
                 rt.communicate()
         robot = process.stop()
+    print(stderr.strip().splitlines()[-1])
     session = Run.load(out / "table4_dm_session.npz")
     res = subprocess.CompletedProcess(args, rt.returncode, "", stderr)
     if rt.returncode != 0:  # a late machine's stop: the stream is checked up to it, on what was logged

@@ -213,7 +213,8 @@ class LiveStream:
 
     def close(self) -> dict | None:
         """Stop the server (it reads what is left in the ring first), remove the ring; the server's
-        counters (:attr:`stats`): records read, published, sequence gaps, messages sent."""
+        counters (:attr:`stats`): records read, published, sequence gaps, messages sent, and whether the
+        SDK's server stopped in time (:func:`_stop`)."""
         process, self._process = self._process, None
         if process is not None:
             if process.poll() is None:
@@ -378,6 +379,9 @@ def serve(ring_name: str, host: str, port: int, rate: float) -> int:
         reason = str(err).removeprefix("FoxgloveError: ")
         print(f"error {reason}", flush=True)
         return 2
+    # the reader compiled (or loaded from the cache) now, not once the loop runs: on a busy machine that
+    # takes seconds, and the ring holds 4 s of records
+    ringbuf.read(ringbuf.off(), np.empty((1, 1)))
     print(f"listening {host}:{server.port}", flush=True)
     parent = os.getppid()
     stats = {"read": 0, "kept": 0, "messages": 0, "gaps": 0, "polls": 0, "attached": False}
