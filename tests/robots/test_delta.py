@@ -11,6 +11,7 @@ from numba import njit
 from pkmctl.errors import KinematicsError
 from pkmctl.robots import delta as dm
 from pkmctl.robots import model
+from pkmctl.robots.adapters import delta as dk
 from pkmctl.robots.delta import Delta, DeltaDynamics, DeltaGeometry
 
 ROBOT = Delta()
@@ -208,7 +209,7 @@ def test_serial_singularity_raises_not_nan():
     with pytest.raises(KinematicsError, match="serial singularity"):
         ROBOT.igm(X)
     Q = np.zeros((1, 3))
-    assert dm.igm_batch(ROBOT.packed(), X[None], Q)[0] == dm.SERIAL_SINGULAR
+    assert dk.igm_batch(ROBOT.packed(), X[None], Q)[0] == dm.SERIAL_SINGULAR
     assert np.all(np.isfinite(Q))
 
 
@@ -290,19 +291,19 @@ def test_sketch_closes_each_chain_on_the_platform():
 @njit
 def _call_kernels(p, X, qd, tau):
     q = np.empty(3)
-    st_igm = dm.igm(p, X, q)
+    st_igm = dk.igm(p, X, q)
     Xb = np.empty(3)
-    st_dgm = dm.dgm(p, q, Xb)
+    st_dgm = dk.dgm(p, q, Xb)
     J = np.empty((3, 3))
     Xk = np.empty(3)
     jdqd = np.empty(3)
-    st_kin = dm.kinematics(p, q, qd, Xk, J, jdqd)
+    st_kin = dk.kinematics(p, q, qd, Xk, J, jdqd)
     qdd = np.empty(3)
     s = np.concatenate((q, qd))
-    st_fd = dm.forward_dynamics(p, s, 0, tau, 0, qdd, 0)
+    st_fd = dk.forward_dynamics(p, s, 0, tau, 0, qdd, 0)
     qdd_s = np.empty(3)
-    st_sd = dm.simplified_dynamics(p, s, 0, tau, 0, qdd_s, 0)
-    status = np.array([st_igm, st_dgm, st_kin, st_fd, st_sd, dm.configuration_status(p, q)])
+    st_sd = dk.simplified_dynamics(p, s, 0, tau, 0, qdd_s, 0)
+    status = np.array([st_igm, st_dgm, st_kin, st_fd, st_sd, dk.configuration_status(p, q)])
     grav = np.array([dm.arm_gravity(p, q, 0), dm.arm_gravity(p, q, 1), dm.arm_gravity(p, q, 2)])
     return q, Xb, Xk, J, jdqd, qdd, qdd_s, status, grav
 

@@ -12,7 +12,9 @@ from scipy.integrate import solve_ivp
 
 from pkmctl.errors import KinematicsError
 from pkmctl.robots import five_bar as fb
+from pkmctl.robots import five_bar_maps as maps
 from pkmctl.robots import model
+from pkmctl.robots.adapters import five_bar as fk
 from pkmctl.robots.base import Robot
 from pkmctl.robots.five_bar import (
     ASSEMBLY_MODES,
@@ -327,13 +329,13 @@ def test_regressor_names_drop_gravity_in_a_horizontal_plane():
 def _call_kernels(p, X, qd, tau):
     q, Xo, J, jdqd = np.empty(2), np.empty(2), np.empty((2, 2)), np.empty(2)
     qdd, qdd_s, status = np.empty(2), np.empty(2), np.empty(6, dtype=np.int64)
-    status[0] = fb.igm(p, X, q)
-    status[1] = fb.dgm(p, q, Xo)
-    status[2] = fb.kinematics(p, q, qd, Xo, J, jdqd)
+    status[0] = fk.igm(p, X, q)
+    status[1] = fk.dgm(p, q, Xo)
+    status[2] = fk.kinematics(p, q, qd, Xo, J, jdqd)
     s = np.concatenate((q, qd))
-    status[3] = fb.forward_dynamics(p, s, 0, tau, 0, qdd, 0)
-    status[4] = fb.simplified_dynamics(p, s, 0, tau, 0, qdd_s, 0)
-    status[5] = fb.configuration_status(p, q)
+    status[3] = fk.forward_dynamics(p, s, 0, tau, 0, qdd, 0)
+    status[4] = fk.simplified_dynamics(p, s, 0, tau, 0, qdd_s, 0)
+    status[5] = fk.configuration_status(p, q)
     return q, Xo, J, jdqd, qdd, qdd_s, fb.arm_gravity(p, q, 0), fb.arm_gravity(p, q, 1), status
 
 
@@ -479,7 +481,7 @@ GRID = np.linspace(-0.5, 0.5, 201)
 @pytest.mark.parametrize("working", WORKING_MODES)
 def test_singularity_map_finds_the_type_2_locus(working):
     robot = ROBOTS[(working, "+")]
-    m = fb.singularity_map(robot, GRID, GRID)
+    m = maps.singularity_map(robot, GRID, GRID)
     assert len(m.parallel_locus) > 50
     dets = np.array([_direct_det(robot, X) for X in m.parallel_locus])
     assert np.max(np.abs(dets)) < 1e-10  # det A computed directly vanishes on the locus
@@ -493,7 +495,7 @@ def test_singularity_map_finds_the_type_2_locus(working):
 
 
 def test_equal_links_type_2_locus_contains_the_coincident_elbow_circles_and_the_axis_crossing():
-    m = fb.singularity_map(ROBOT, GRID, GRID)
+    m = maps.singularity_map(ROBOT, GRID, GRID)
     P = m.parallel_locus
     e = math.sqrt(GEO.l**2 - GEO.d**2 / 4)
     for centre_y in (e, -e):
@@ -506,7 +508,7 @@ def test_equal_links_type_2_locus_contains_the_coincident_elbow_circles_and_the_
 
 
 def test_singularity_map_values_agree_with_the_robot():
-    m = fb.singularity_map(ROBOT, GRID[::5], GRID[::5])
+    m = maps.singularity_map(ROBOT, GRID[::5], GRID[::5])
     assert m.cond.shape == m.det_a.shape == (len(GRID[::5]), len(GRID[::5]))
     assert np.all(m.in_mode <= m.reachable) and not np.any(np.isnan(m.cond))
     j, i = np.nonzero(m.in_mode)
@@ -519,7 +521,7 @@ def test_singularity_map_values_agree_with_the_robot():
 
 
 def test_serial_singularity_curves_are_where_an_arm_and_forearm_align():
-    curves = fb.serial_singularity_curves(GEO)
+    curves = maps.serial_singularity_curves(GEO)
     assert len(curves) == 4 and curves[1].shape == (1, 2)  # l = L: the inner circle is the pivot
     p = ROBOT.packed()
     for X in curves[0][::30]:  # ρ_1 = l + L, pulled in by 1e-12 m

@@ -77,7 +77,7 @@ raise :class:`~pkmctl.errors.KinematicsError` naming the point instead of return
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -85,8 +85,12 @@ from numba import njit
 
 from pkmctl import ranges
 from pkmctl.compiler import kernel
-from pkmctl.errors import KinematicsError, ScenarioError
-from pkmctl.robots.base import G_EARTH, as_points, check_non_negative, check_positive
+from pkmctl.errors import ScenarioError
+from pkmctl.robots.base import G_EARTH, check_non_negative, check_positive
+from pkmctl.robots.facade import ParallelRobot
+from pkmctl.robots.linalg3 import condition_number_point
+from pkmctl.robots.linalg3 import cross as _cross
+from pkmctl.robots.linalg3 import inverse3 as _inverse3
 from pkmctl.robots.mechanism import ChainSpec, Mechanism, PlatformSpec, equivalent_arm, platform_split
 from pkmctl.schema import param, validate
 
@@ -124,11 +128,6 @@ _SINGULAR_TOL = 1e-9
 _SQRT3_2 = math.sqrt(3.0) / 2.0
 ACTUATOR_ANGLES = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
 """Azimuths ``φ_i`` of the actuators, rad, from +x towards +y."""
-
-
-def status_text(code: int) -> str:
-    """What a kernel status code means, as the end of a sentence naming the point."""
-    return _STATUS_TEXT.get(int(code), "is invalid")
 
 
 @dataclass(frozen=True)
@@ -259,7 +258,7 @@ class DeltaDynamics:
 
 
 @dataclass(frozen=True)
-class Delta:
+class Delta(ParallelRobot):
     """Clavel's Delta robot: geometry, dynamics and the models built on them.
 
     Implements the :class:`~pkmctl.robots.base.Robot` protocol (3 joints, axes x, y, z, z down).
@@ -282,6 +281,7 @@ class Delta:
     n_joints = 3
     axes = ("x", "y", "z")
     vertical_axis = 2
+    statuses = _STATUS_TEXT
 
     def __post_init__(self) -> None:
         if self.I_a <= 0:
@@ -308,25 +308,6 @@ class Delta:
         """Nominal workspace centre ``(0, 0, z0)``, m."""
         return self.geometry.centre
 
-    def with_payload(self, payload: float) -> Delta:
-        """Return a copy with ``payload`` kg added to the platform mass."""
-        check_non_negative("payload", payload)
-        return self.with_dynamics(M_platform=self.dynamics.M_platform + payload)
-
-    def with_dynamics(self, **changes) -> Delta:
-        """A copy with fields of :class:`DeltaDynamics` replaced (validated)."""
-        return replace(self, dynamics=replace(self.dynamics, **changes))
-
-    @staticmethod
-    def status_text(code: int) -> str:
-        """What a kernel status code means, as the end of a sentence naming the point."""
-        return status_text(code)
-
-    def nominal_parameters(self) -> np.ndarray:
-        """The simplified model's ``a = [I_a, I_a, I_a, f_v, M_g]``."""
-        I_a = self.I_a
-        return np.array([I_a, I_a, I_a, self.dynamics.f_v, self.M_g])
-
     def packed(self) -> np.ndarray:
         """Parameters as the float64 vector the compiled kernels read."""
         geo = self.geometry
@@ -338,139 +319,6 @@ class Delta:
         p[_P.F_V], p[_P.G] = self.dynamics.f_v, self.dynamics.g
         return p
 
-    # -- kinematics -------------------------------------------------------------------------
-    def igm(self, X) -> np.ndarray:
-        """Inverse geometric model ``q = IGM(X)`` in the knees-out working mode.
-
-        Parameters
-        ----------
-        X : array_like, shape (3,) or (N, 3)
-            Platform position(s) ``(x, y, z)``, m (z down).
-
-        Returns
-        -------
-        ndarray, same shape
-            Joint angles, rad.
-
-        Raises
-        ------
-        KinematicsError
-            If a point is unreachable (including the mirror points above the forearm spheres'
-            centres, the other assembly mode) or singular; the message names it.
-        """
-        X, single = as_points(X, "X", 3)
-        Q = np.empty_like(X)
-        status = igm_batch(self.packed(), X, Q)
-        _raise_on_status(status, X, "point X = ({:.6g}, {:.6g}, {:.6g}) m")
-        return Q[0] if single else Q
-
-    def dgm(self, q) -> np.ndarray:
-        """Direct geometric model ``X = DGM(q)``, the assembly mode below the forearm spheres' plane.
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-
-        Returns
-        -------
-        ndarray, same shape
-            Platform position(s), m.
-
-        Raises
-        ------
-        KinematicsError
-            If the three forearm spheres do not meet in two points (parallel singularity or beyond).
-        """
-        q, single = as_points(q, "q", 3)
-        X = np.empty_like(q)
-        status = dgm_batch(self.packed(), q, X)
-        _raise_on_status(status, q, _Q_FMT)
-        return X[0] if single else X
-
-    def jacobian(self, q) -> np.ndarray:
-        """Kinematic Jacobian ``J = A⁻¹B`` with ``Ẋ = J q̇``, m/rad; shape (3, 3) or (N, 3, 3).
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-        """
-        return self._jacobians(q, False)
-
-    def jacobian_inverse(self, q) -> np.ndarray:
-        """Inverse Jacobian ``J⁻¹ = B⁻¹A``, rad/m; shape (3, 3) or (N, 3, 3).
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-        """
-        return self._jacobians(q, True)
-
-    def _jacobians(self, q, inverse: bool) -> np.ndarray:
-        q, single = as_points(q, "q", 3)
-        J = np.empty((q.shape[0], 3, 3))
-        status = jacobian_batch(self.packed(), q, J, inverse)
-        _raise_on_status(status, q, _Q_FMT)
-        return J[0] if single else J
-
-    def jdot_qdot(self, q, qdot) -> np.ndarray:
-        """The Cartesian acceleration term ``J̇ q̇``, m/s².
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-        qdot : array_like, same shape
-            Joint rates, rad/s.
-        """
-        (q, qdot), single = _joint_rows(q=q, qdot=qdot)
-        out = np.empty_like(q)
-        status = jdot_qdot_batch(self.packed(), q, qdot, out)
-        _raise_on_status(status, q, _Q_FMT)
-        return out[0] if single else out
-
-    def condition_number(self, q) -> np.ndarray:
-        """2-norm condition number of ``J`` at ``q`` (scalar or shape (N,)).
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-        """
-        return np.linalg.cond(self.jacobian(q))
-
-    # -- dynamics ---------------------------------------------------------------------------
-    def inertia(self, q) -> np.ndarray:
-        """Joint-space inertia ``I_a·1 + Jᵀ M_tot J``, kg·m²; shape (3, 3) or (N, 3, 3).
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-        """
-        J = self.jacobian(q)
-        return self.I_a * np.eye(3) + self.M_tot * np.swapaxes(J, -1, -2) @ J
-
-    def forward_dynamics(self, q, qdot, tau) -> np.ndarray:
-        """Joint accelerations of the full model, rad/s²; same shape as ``q``.
-
-        Parameters
-        ----------
-        q : array_like, shape (3,) or (N, 3)
-            Joint angles, rad.
-        qdot : array_like, same shape
-            Joint rates, rad/s.
-        tau : array_like, same shape
-            Joint torques, N·m.
-        """
-        (q, qdot, tau), single = _joint_rows(q=q, qdot=qdot, tau=tau)
-        qdd = np.empty_like(q)
-        status = forward_dynamics_batch(self.packed(), q, qdot, tau, qdd)
-        _raise_on_status(status, q, _Q_FMT)
-        return qdd[0] if single else qdd
-
     def inverse_dynamics(self, q, qdot, qddot) -> np.ndarray:
         """Torques (N·m) of the full model that produce ``qddot`` at ``(q, qdot)``; rows (N, 3).
 
@@ -479,61 +327,8 @@ class Delta:
         q, qdot, qddot : array_like, shape (3,) or (N, 3)
             Joint angles (rad), rates (rad/s) and accelerations (rad/s²).
         """
-        return self.regressor(q, qdot, qddot) @ self.base_parameters()
+        return self.regressor(q, qdot, qddot) @ self.base_parameters()  # the regressor's own sums
 
-    def energy(self, q, qdot) -> float:
-        """Total mechanical energy (kinetic + potential, z down), J.
-
-        Parameters
-        ----------
-        q : array_like, shape (3,)
-            Joint angles, rad.
-        qdot : array_like, shape (3,)
-            Joint rates, rad/s.
-        """
-        q = np.asarray(q, dtype=float)
-        qdot = np.asarray(qdot, dtype=float)
-        X = self.dgm(q)
-        Xdot = self.jacobian(q) @ qdot
-        kinetic = 0.5 * self.I_a * qdot @ qdot + 0.5 * self.M_tot * Xdot @ Xdot
-        potential = (-self.M_g * self.geometry.l * np.sum(np.sin(q))
-                     - self.M_tot * self.dynamics.g * X[2])
-        return float(kinetic + potential)
-
-    # -- identification ---------------------------------------------------------------------
-    def regressor_names(self) -> tuple[str, ...]:
-        """Base parameters of :meth:`regressor`: per-motor ``I_a`` and ``f_v``, ``M_g``, ``M_tot``."""
-        return ("I_a1", "I_a2", "I_a3", "f_v1", "f_v2", "f_v3", "M_g", "M_tot")
-
-    def base_parameters(self) -> np.ndarray:
-        """True values of the :meth:`regressor` parameters (kg·m², N·m·s/rad, N, kg)."""
-        I_a, f_v = self.I_a, self.dynamics.f_v
-        return np.array([I_a, I_a, I_a, f_v, f_v, f_v, self.M_g, self.M_tot])
-
-    def regressor(self, q, qdot, qddot) -> np.ndarray:
-        """Regressor of the full model, linear in :meth:`base_parameters`; shape (N, 3, 8).
-
-        Joint ``i`` obeys ``τ_i = I_a,i q̈_i + f_v,i q̇_i − M_g l cos q_i + M_tot [Jᵀ(Ẍ − g_vec)]_i``
-        with ``Ẍ = J q̈ + J̇ q̇`` and ``g_vec = (0, 0, g)`` (z down).
-
-        Parameters
-        ----------
-        q, qdot, qddot : array_like, shape (3,) or (N, 3)
-            Joint angles (rad), rates (rad/s) and accelerations (rad/s²).
-        """
-        (q, qdot, qddot), _ = _joint_rows(q=q, qdot=qdot, qddot=qddot)
-        J = self.jacobian(q).reshape(-1, 3, 3)
-        Xdd = (np.einsum("nij,nj->ni", J, qddot) + self.jdot_qdot(q, qdot).reshape(-1, 3)
-               - [0.0, 0.0, self.dynamics.g])
-        W = np.zeros((q.shape[0], 3, 8))
-        for i in range(3):
-            W[:, i, i] = qddot[:, i]
-            W[:, i, 3 + i] = qdot[:, i]
-        W[:, :, 6] = -self.geometry.l * np.cos(q)
-        W[:, :, 7] = np.einsum("nji,nj->ni", J, Xdd)
-        return W
-
-    # -- drawing ----------------------------------------------------------------------------
     def sketch(self, q) -> list[np.ndarray]:
         """Polylines (m) at ``q``: the base triangle, each chain pivot → elbow → platform joint,
         and the platform triangle.
@@ -601,26 +396,6 @@ class Delta:
         platform = PlatformSpec(position=tuple(X0), axes=(("x", (1.0, 0.0, 0.0)), ("y", (0.0, 1.0, 0.0)),
                                                          ("z", (0.0, 0.0, 1.0))), mass=platform_mass)
         return Mechanism("delta", tuple(chains), platform, (0.0, 0.0, dyn.g))
-
-
-_Q_FMT = "configuration q = ({:.6g}, {:.6g}, {:.6g}) rad"
-
-
-def _joint_rows(**arrays) -> tuple[list[np.ndarray], bool]:
-    """The named joint arrays as (N, 3) rows of one shape, and whether they were single points."""
-    rows = [as_points(value, name, 3) for name, value in arrays.items()]
-    shapes = {arr.shape for arr, _ in rows}
-    if len(shapes) != 1:
-        got = ", ".join(str(np.shape(v)) for v in arrays.values())
-        raise ValueError(f"{', '.join(arrays)} must have the same shape, got {got}")
-    return [arr for arr, _ in rows], rows[0][1]
-
-
-def _raise_on_status(status: np.ndarray, points: np.ndarray, fmt: str) -> None:
-    bad = np.flatnonzero(status != OK)
-    if bad.size:
-        i = bad[0]
-        raise KinematicsError(f"{fmt.format(*points[i])} {_STATUS_TEXT[int(status[i])]}", index=int(i))
 
 
 # -- compiled kernels (scalar, allocation-free) -------------------------------------------------
@@ -777,11 +552,6 @@ def _sphere_centre(p, i, c, s):
 
 
 @kernel
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@kernel
 def _trilaterate(s1x, s1y, s1z, s2x, s2y, s2z, s3x, s3y, s3z, L):
     """Lower intersection of three spheres of radius ``L``: ``(x, y, z, status)``."""
     dx, dy, dz = s2x - s1x, s2y - s1y, s2z - s1z
@@ -841,21 +611,6 @@ def _forearm(p, i, c, s, x, y, z):
     b = ux * vx + uy * vy + uz * vz
     uw = l * (c * (ux * cp + uy * sp) + s * uz)
     return ux, uy, uz, b, uw, vx, vy, vz
-
-
-@kernel
-def _inverse3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
-    """Determinant and inverse (row-major) of a 3×3 matrix, by the adjugate."""
-    c00 = a11 * a22 - a12 * a21
-    c01 = a12 * a20 - a10 * a22
-    c02 = a10 * a21 - a11 * a20
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if det == 0.0:
-        return det, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    inv = 1.0 / det
-    return (det, c00 * inv, (a02 * a21 - a01 * a22) * inv, (a01 * a12 - a02 * a11) * inv,
-            c01 * inv, (a00 * a22 - a02 * a20) * inv, (a02 * a10 - a00 * a12) * inv,
-            c02 * inv, (a01 * a20 - a00 * a21) * inv, (a00 * a11 - a01 * a10) * inv)
 
 
 @kernel
@@ -949,108 +704,13 @@ def configuration_status_point(p, q1, q2, q3):
 
 
 @kernel
-def condition_number_point(J00, J01, J02, J10, J11, J12, J20, J21, J22):
-    """2-norm condition number of a 3×3 matrix from the extreme eigenvalues of ``JᵀJ``."""
-    a = J00 * J00 + J10 * J10 + J20 * J20
-    b = J01 * J01 + J11 * J11 + J21 * J21
-    c = J02 * J02 + J12 * J12 + J22 * J22
-    d = J00 * J01 + J10 * J11 + J20 * J21
-    e = J01 * J02 + J11 * J12 + J21 * J22
-    f = J00 * J02 + J10 * J12 + J20 * J22
-    lo, hi = _sym3_extreme_eigenvalues(a, b, c, d, e, f)
-    return math.sqrt(hi / lo) if lo > 0.0 else math.inf
-
-
-@kernel
-def _sym3_extreme_eigenvalues(a, b, c, d, e, f):
-    """Smallest and largest eigenvalues of ``[[a, d, f], [d, b, e], [f, e, c]]`` (cyclic Jacobi).
-
-    Jacobi rotations keep full accuracy on repeated eigenvalues, which the Delta has at every
-    point of its axis of symmetry (the closed-form trigonometric solution loses half the digits).
-    """
-    for _ in range(30):
-        if d * d + e * e + f * f <= 1e-32 * (a * a + b * b + c * c):
-            break
-        a, b, d, f, e = _jacobi_rotation(a, b, d, f, e)  # pair (0, 1), third index 2
-        a, c, f, d, e = _jacobi_rotation(a, c, f, d, e)  # pair (0, 2), third index 1
-        b, c, e, d, f = _jacobi_rotation(b, c, e, d, f)  # pair (1, 2), third index 0
-    return min(a, b, c), max(a, b, c)
-
-
-@kernel
-def _jacobi_rotation(app, aqq, apq, arp, arq):
-    """One Jacobi rotation zeroing ``a_pq``: new ``(a_pp, a_qq, a_pq, a_rp, a_rq)``."""
-    if apq == 0.0:
-        return app, aqq, apq, arp, arq
-    theta = (aqq - app) / (2.0 * apq)
-    if abs(theta) > 1e150:
-        t = 0.5 / theta
-    else:
-        t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
-        t = t if theta >= 0.0 else -t
-    cs = 1.0 / math.sqrt(t * t + 1.0)
-    sn = t * cs
-    return app - t * apq, aqq + t * apq, 0.0, cs * arp - sn * arq, sn * arp + cs * arq
-
-
-@kernel
-def igm_batch(p, X, Q):
-    """IGM of every row of ``X`` into ``Q``; returns the status of each row."""
-    status = np.zeros(X.shape[0], dtype=np.int64)
-    for k in range(X.shape[0]):
-        Q[k, 0], Q[k, 1], Q[k, 2], status[k] = igm_point(p, X[k, 0], X[k, 1], X[k, 2])
-    return status
-
-
-@kernel
-def dgm_batch(p, Q, X):
-    """DGM of every row of ``Q`` into ``X``; returns the status of each row."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        X[k, 0], X[k, 1], X[k, 2], status[k] = dgm_point(p, Q[k, 0], Q[k, 1], Q[k, 2])
-    return status
-
-
-@kernel
-def _store3x3(J, k, a00, a01, a02, a10, a11, a12, a20, a21, a22):
-    J[k, 0, 0], J[k, 0, 1], J[k, 0, 2] = a00, a01, a02
-    J[k, 1, 0], J[k, 1, 1], J[k, 1, 2] = a10, a11, a12
-    J[k, 2, 0], J[k, 2, 1], J[k, 2, 2] = a20, a21, a22
-
-
-@kernel
-def jacobian_batch(p, Q, J, inverse):
-    """``J`` (or ``J⁻¹`` if ``inverse``) at every row of ``Q`` into ``J`` (N, 3, 3)."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        r = kinematics_point(p, Q[k, 0], Q[k, 1], Q[k, 2], 0.0, 0.0, 0.0)
-        status[k] = r[15]
-        if inverse and r[15] == OK:
-            n = _inverse3(r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
-            _store3x3(J, k, n[1], n[2], n[3], n[4], n[5], n[6], n[7], n[8], n[9])
-        else:
-            _store3x3(J, k, r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
-    return status
-
-
-@kernel
-def jdot_qdot_batch(p, Q, Qd, out):
-    """``J̇ q̇`` at every row of ``Q, Qd`` into ``out``."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        r = kinematics_point(p, Q[k, 0], Q[k, 1], Q[k, 2], Qd[k, 0], Qd[k, 1], Qd[k, 2])
-        out[k, 0], out[k, 1], out[k, 2], status[k] = r[12], r[13], r[14], r[15]
-    return status
-
-
-@kernel
-def forward_dynamics_batch(p, Q, Qd, T, Qdd):
-    """Full-model ``q̈`` at every row of ``Q, Qd`` under the torques ``T`` into ``Qdd``."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        Qdd[k, 0], Qdd[k, 1], Qdd[k, 2], status[k] = forward_dynamics_point(
-            p, Q[k, 0], Q[k, 1], Q[k, 2], Qd[k, 0], Qd[k, 1], Qd[k, 2], T[k, 0], T[k, 1], T[k, 2])
-    return status
+def jacobian_inverse_point(p, q1, q2, q3):
+    """``J⁻¹`` at one configuration, row-major, then the status (zeros unless OK), rad/m."""
+    r = kinematics_point(p, q1, q2, q3, 0.0, 0.0, 0.0)
+    if r[15] != OK:
+        return (r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11], r[15])
+    n = _inverse3(r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
+    return (n[1], n[2], n[3], n[4], n[5], n[6], n[7], n[8], n[9], OK)
 
 
 @njit(inline="always")
@@ -1077,57 +737,7 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
     return OK, condition_number_point(r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
 
 
-# -- the Robot kernel contract (pkmctl.robots.base), inlined into every caller ------------------
-
-
-@njit(inline="always")
-def igm(p, X, q):
-    """IGM of ``X`` into ``q``; returns the status."""
-    q[0], q[1], q[2], st = igm_point(p, X[0], X[1], X[2])
-    return st
-
-
-@njit(inline="always")
-def dgm(p, q, X):
-    """DGM of ``q`` into ``X``; returns the status."""
-    X[0], X[1], X[2], st = dgm_point(p, q[0], q[1], q[2])
-    return st
-
-
-@njit(inline="always")
-def kinematics(p, q, qd, X, J, jdqd):
-    """``X = DGM(q)``, ``J`` (3, 3) and ``J̇ q̇`` at ``(q, q̇)``; returns the status."""
-    r = kinematics_point(p, q[0], q[1], q[2], qd[0], qd[1], qd[2])
-    X[0], X[1], X[2] = r[0], r[1], r[2]
-    J[0, 0], J[0, 1], J[0, 2] = r[3], r[4], r[5]
-    J[1, 0], J[1, 1], J[1, 2] = r[6], r[7], r[8]
-    J[2, 0], J[2, 1], J[2, 2] = r[9], r[10], r[11]
-    jdqd[0], jdqd[1], jdqd[2] = r[12], r[13], r[14]
-    return r[15]
-
-
-@njit(inline="always")
-def forward_dynamics(p, s, so, tau, to, out, oo):
-    """Full model: ``q̈`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]``,
-    ``τ = tau[to:to+n]``; returns the status."""
-    out[oo], out[oo + 1], out[oo + 2], st = forward_dynamics_point(
-        p, s[so], s[so + 1], s[so + 2], s[so + 3], s[so + 4], s[so + 5], tau[to], tau[to + 1], tau[to + 2])
-    return st
-
-
-@njit(inline="always")
-def simplified_dynamics(p, s, so, tau, to, out, oo):
-    """Simplified model: ``q̈`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]``,
-    ``τ = tau[to:to+n]``; returns the status."""
-    out[oo], out[oo + 1], out[oo + 2], st = simplified_dynamics_point(
-        p, s[so], s[so + 1], s[so + 2], s[so + 3], s[so + 4], s[so + 5], tau[to], tau[to + 1], tau[to + 2])
-    return st
-
-
-@njit(inline="always")
-def configuration_status(p, q):
-    """0 in the knees-out working mode away from singularities, else a status code."""
-    return configuration_status_point(p, q[0], q[1], q[2])
+# -- the robot's own entries of the kernel contract (pkmctl.robots.base) ------------------------
 
 
 @njit(inline="always")
@@ -1148,8 +758,8 @@ def condition_number(p, q):
 @njit(inline="always")
 def configuration(p, q, X):
     """``(status, cond(J))`` at ``q`` and ``X = DGM(q)`` into ``X`` (what the supervisor checks)."""
-    st = configuration_status(p, q)
-    dgm(p, q, X)
+    st = configuration_status_point(p, q[0], q[1], q[2])
+    X[0], X[1], X[2], _ = dgm_point(p, q[0], q[1], q[2])
     if st != OK:
         return st, math.inf
     return condition_number(p, q)
@@ -1174,25 +784,3 @@ def inverse_dynamics_point(p, q1, q2, q3, d1, d2, d3, a1, a2, a3):
     t2 = Ia * a2 + fv * d2 - Mg * l * math.cos(q2) + Mt * (J01 * ax + J11 * ay + J21 * az)
     t3 = Ia * a3 + fv * d3 - Mg * l * math.cos(q3) + Mt * (J02 * ax + J12 * ay + J22 * az)
     return t1, t2, t3, OK
-
-
-@njit(inline="always")
-def inverse_dynamics(p, s, so, acc, ao, out, oo):
-    """Full model solved for the torque: ``τ = M(q) q̈ + h(q, q̇)`` (N·m) into ``out[oo:oo+n]`` from
-    ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` and ``q̈ = acc[ao:ao+n]``; returns the status."""
-    out[oo], out[oo + 1], out[oo + 2], st = inverse_dynamics_point(
-        p, s[so], s[so + 1], s[so + 2], s[so + 3], s[so + 4], s[so + 5], acc[ao], acc[ao + 1], acc[ao + 2])
-    return st
-
-
-@njit(inline="always")
-def task_kinematics(p, s, so, out, oo):
-    """``X`` (m), ``J`` row-major (m·n) and ``J̇ q̇`` (m) at ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` into
-    ``out[oo:oo+2m+mn]``, flat (no 2-D array in a caller's period); returns the status."""
-    r = kinematics_point(p, s[so], s[so + 1], s[so + 2], s[so + 3], s[so + 4], s[so + 5])
-    out[oo], out[oo + 1], out[oo + 2] = r[0], r[1], r[2]
-    out[oo + 3], out[oo + 4], out[oo + 5] = r[3], r[4], r[5]
-    out[oo + 6], out[oo + 7], out[oo + 8] = r[6], r[7], r[8]
-    out[oo + 9], out[oo + 10], out[oo + 11] = r[9], r[10], r[11]
-    out[oo + 12], out[oo + 13], out[oo + 14] = r[12], r[13], r[14]
-    return r[15]

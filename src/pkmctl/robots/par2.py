@@ -11,16 +11,16 @@ Conventions: plane x–z, z points down, gravity ``[0, +g]``; joint angle ``q_i`
 elbows outward. Forearm ``i`` ends at ``B_i = X ∓ (d_tp/2, 0)``, so with the equivalent pivots
 ``C_i = P_i ± (d_tp/2, 0)`` the closure is ``‖X − C_i − l(cos q_i, sin q_i)‖ = L``.
 
-The numerical kernels are Numba functions on a packed parameter vector (:meth:`Par2.packed`) and on
-scalars, so that the compiled closed loop calls them without allocating. The :class:`Par2` methods
-wrap them for NumPy users, validate their input, and raise :class:`KinematicsError` naming the point
-instead of returning NaN.
+The numerical kernels are Numba point kernels on a packed parameter vector (:meth:`Par2.packed`) and on
+scalars, so that the compiled closed loop calls them without allocating; the NumPy facade of
+:class:`~pkmctl.robots.facade.ParallelRobot` wraps them, validates its input and raises
+:class:`~pkmctl.errors.KinematicsError` naming the point instead of returning NaN.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -28,8 +28,9 @@ from numba import njit
 
 from pkmctl import ranges
 from pkmctl.compiler import kernel
-from pkmctl.errors import KinematicsError, ScenarioError
-from pkmctl.robots.base import G_EARTH, as_points, check_non_negative, check_positive
+from pkmctl.errors import ScenarioError
+from pkmctl.robots.base import G_EARTH, check_non_negative, check_positive
+from pkmctl.robots.facade import ParallelRobot
 from pkmctl.robots.mechanism import ChainSpec, Mechanism, PlatformSpec, equivalent_arm, platform_split
 from pkmctl.schema import param, validate
 
@@ -64,15 +65,6 @@ _STATUS_TEXT = {
     OTHER_MODE: "has left the elbows-out working mode (through a serial singularity)",
 }
 _SINGULAR_TOL = 1e-9
-
-
-def status_text(code: int) -> str:
-    """What a kernel status code means, as the end of a sentence naming the point."""
-    return _STATUS_TEXT.get(int(code), "is invalid")
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -188,7 +180,7 @@ class Par2Dynamics:
 
 
 @dataclass(frozen=True)
-class Par2:
+class Par2(ParallelRobot):
     """The Par2 robot: geometry, dynamics and the kinematic/dynamic models built on them.
 
     Implements the :class:`~pkmctl.robots.base.Robot` protocol.
@@ -211,57 +203,12 @@ class Par2:
     n_joints = 2
     axes = ("x", "z")
     vertical_axis = 1
+    statuses = _STATUS_TEXT
 
     @property
     def centre(self) -> np.ndarray:
         """Nominal workspace centre ``(0, z0)``, m."""
         return self.geometry.centre
-
-    def with_payload(self, payload: float) -> Par2:
-        """Return a copy with ``payload`` kg added to the plate mass ``M_tp``."""
-        check_non_negative("payload", payload)
-        return replace(self, dynamics=replace(self.dynamics, M_tp=self.dynamics.M_tp + payload))
-
-    def with_dynamics(self, **changes) -> Par2:
-        """A copy with fields of :class:`Par2Dynamics` replaced (validated)."""
-        return replace(self, dynamics=replace(self.dynamics, **changes))
-
-    @staticmethod
-    def status_text(code: int) -> str:
-        """What a kernel status code means, as the end of a sentence naming the point."""
-        return status_text(code)
-
-    def nominal_parameters(self) -> np.ndarray:
-        """The simplified model's ``a = [I_a, I_a, f_v, M_g]`` (16)."""
-        return self.dynamics.nominal_parameters()
-
-    def regressor_names(self) -> tuple[str, ...]:
-        """Base parameters of :meth:`regressor`: per-motor ``I_a`` and ``f_v``, ``M_g``, ``M_tot``."""
-        return ("I_a1", "I_a2", "f_v1", "f_v2", "M_g", "M_tot")
-
-    def base_parameters(self) -> np.ndarray:
-        """True values of the :meth:`regressor` parameters (kg·m², N·m·s/rad, N, kg)."""
-        d = self.dynamics
-        return np.array([d.I_a, d.I_a, d.f_v, d.f_v, d.M_g, d.M_tot])
-
-    def regressor(self, q, qdot, qddot) -> np.ndarray:
-        """Regressor of the full model (2), linear in :meth:`base_parameters`; shape (N, 2, 6).
-
-        Joint ``i`` obeys ``τ_i = I_a,i q̈_i + f_v,i q̇_i − M_g l cos q_i + M_tot [J_mᵀ(Ẍ − g_vec)]_i``
-        with ``Ẍ = J_m q̈ + J̇_m q̇`` and ``g_vec = [0, g]`` (z down).
-        """
-        q, _ = as_points(q, "q", 2)
-        qdot, _ = as_points(qdot, "qdot", 2)
-        qddot, _ = as_points(qddot, "qddot", 2)
-        J = self.jacobian(q)
-        Xdd = np.einsum("nij,nj->ni", J, qddot) + self.jdot_qdot(q, qdot) - [0.0, self.dynamics.g]
-        W = np.zeros((q.shape[0], 2, 6))
-        for i in range(2):
-            W[:, i, i] = qddot[:, i]
-            W[:, i, 2 + i] = qdot[:, i]
-        W[:, :, 4] = -self.geometry.l * np.cos(q)
-        W[:, :, 5] = np.einsum("nji,nj->ni", J, Xdd)
-        return W
 
     def sketch(self, q) -> list[np.ndarray]:
         """Polylines at ``q``: each chain pivot → elbow → plate end, and the plate, m."""
@@ -287,118 +234,6 @@ class Par2:
         p[_P.I_A], p[_P.M_TOT], p[_P.M_G], p[_P.F_V], p[_P.G] = (
             dyn.I_a, dyn.M_tot, dyn.M_g, dyn.f_v, dyn.g)
         return p
-
-    # -- kinematics -------------------------------------------------------------------------
-    def igm(self, X: np.ndarray) -> np.ndarray:
-        """Inverse geometric model ``q = IGM(X)``.
-
-        Parameters
-        ----------
-        X : array_like, shape (2,) or (N, 2)
-            Plate position(s) ``(x, z)``, m.
-
-        Returns
-        -------
-        ndarray, same shape
-            Joint angles, rad.
-
-        Raises
-        ------
-        KinematicsError
-            If a point is unreachable or singular; the message names it.
-        """
-        X, single = as_points(X, "X", 2)
-        Q = np.empty_like(X)
-        status = igm_batch(self.packed(), X, Q)
-        _raise_on_status(status, X, "point X = ({:.6g}, {:.6g}) m")
-        return Q[0] if single else Q
-
-    def dgm(self, q: np.ndarray) -> np.ndarray:
-        """Direct geometric model ``X = DGM(q)``, working mode with the plate below the elbows.
-
-        Parameters
-        ----------
-        q : array_like, shape (2,) or (N, 2)
-            Joint angles, rad.
-
-        Returns
-        -------
-        ndarray, same shape
-            Plate position(s), m.
-        """
-        q, single = as_points(q, "q", 2)
-        X = np.empty_like(q)
-        status = dgm_batch(self.packed(), q, X)
-        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
-        return X[0] if single else X
-
-    def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Kinematic Jacobian ``J_m`` with ``Ẋ = J_m q̇``, m/rad; shape (2, 2) or (N, 2, 2)."""
-        q, single = as_points(q, "q", 2)
-        J = np.empty((q.shape[0], 2, 2))
-        status = jacobian_batch(self.packed(), q, J, False)
-        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
-        return J[0] if single else J
-
-    def jacobian_inverse(self, q: np.ndarray) -> np.ndarray:
-        """Inverse Jacobian ``J_m⁻¹ = B⁻¹A``, rad/m; shape (2, 2) or (N, 2, 2)."""
-        q, single = as_points(q, "q", 2)
-        J = np.empty((q.shape[0], 2, 2))
-        status = jacobian_batch(self.packed(), q, J, True)
-        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
-        return J[0] if single else J
-
-    def jdot_qdot(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
-        """The Cartesian acceleration term ``J̇_m q̇``, m/s², for joint rates ``qdot`` rad/s."""
-        q, single = as_points(q, "q", 2)
-        qdot, _ = as_points(qdot, "qdot", 2)
-        out = np.empty_like(q)
-        status = jdot_qdot_batch(self.packed(), q, qdot, out)
-        _raise_on_status(status, q, "configuration q = ({:.6g}, {:.6g}) rad")
-        return out[0] if single else out
-
-    def inertia(self, q: np.ndarray) -> np.ndarray:
-        """Joint-space inertia ``I_a·1 + J_mᵀ M_tot J_m``, kg·m²; shape (2, 2) or (N, 2, 2)."""
-        J = self.jacobian(q)
-        Ia, Mt = self.dynamics.I_a, self.dynamics.M_tot
-        return Ia * np.eye(2) + Mt * np.swapaxes(J, -1, -2) @ J
-
-    def forward_dynamics(self, q: np.ndarray, qdot: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Joint accelerations of the full model (2), rad/s², for torques ``tau`` N·m."""
-        q = np.asarray(q, dtype=float)
-        qdot = np.asarray(qdot, dtype=float)
-        tau = np.asarray(tau, dtype=float)
-        as_points(q, "q", 2)
-        a1, a2, status = forward_dynamics_point(
-            self.packed(), q[0], q[1], qdot[0], qdot[1], tau[0], tau[1])
-        _raise_on_status(np.array([status]), q[None, :], "configuration q = ({:.6g}, {:.6g}) rad")
-        return np.array([a1, a2])
-
-    def inverse_dynamics(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
-        """Torques (N·m) of the full model (2) that produce ``qddot`` at ``(q, qdot)``; rows (N, 2)."""
-        q, _ = as_points(q, "q", 2)
-        qdot, _ = as_points(qdot, "qdot", 2)
-        qddot, _ = as_points(qddot, "qddot", 2)
-        dyn, l = self.dynamics, self.geometry.l
-        J = self.jacobian(q)
-        cart = self.jdot_qdot(q, qdot) - np.array([0.0, dyn.g])
-        return (np.einsum("nij,nj->ni", self.inertia(q), qddot) - dyn.M_g * l * np.cos(q)
-                + dyn.M_tot * np.einsum("nji,nj->ni", J, cart) + dyn.f_v * qdot)
-
-    def energy(self, q: np.ndarray, qdot: np.ndarray) -> float:
-        """Total mechanical energy (kinetic + potential, z down), J."""
-        q = np.asarray(q, dtype=float)
-        qdot = np.asarray(qdot, dtype=float)
-        dyn = self.dynamics
-        X = self.dgm(q)
-        Xdot = self.jacobian(q) @ qdot
-        kinetic = 0.5 * dyn.I_a * qdot @ qdot + 0.5 * dyn.M_tot * Xdot @ Xdot
-        potential = -dyn.M_g * self.geometry.l * np.sum(np.sin(q)) - dyn.M_tot * dyn.g * X[1]
-        return float(kinetic + potential)
-
-    def condition_number(self, q: np.ndarray) -> np.ndarray:
-        """2-norm condition number of ``J_m`` at ``q`` (scalar or shape (N,))."""
-        return np.linalg.cond(self.jacobian(q))
 
     def mechanism(self) -> Mechanism:
         """The mechanism of this Par2, equivalent to its full model (2) (see :mod:`pkmctl.plant.mujoco`).
@@ -509,13 +344,6 @@ class Par2Config:
         dyn = Par2Dynamics(I_mot=self.I_mot, I_arm=self.I_arm, M_arm=self.M_arm,
                            M_forearm=self.M_forearm, M_tp=self.M_tp, f_v=self.f_v, g=self.g)
         return Par2(geo, dyn)
-
-
-def _raise_on_status(status: np.ndarray, points: np.ndarray, fmt: str) -> None:
-    bad = np.flatnonzero(status != OK)
-    if bad.size:
-        i = bad[0]
-        raise KinematicsError(f"{fmt.format(*points[i])} {_STATUS_TEXT[int(status[i])]}", index=int(i))
 
 
 # -- compiled kernels (scalar, allocation-free) -------------------------------------------------
@@ -666,46 +494,14 @@ def configuration_status_point(p, q1, q2):
     return OK
 
 
-@kernel
-def igm_batch(p, X, Q):
-    """IGM of every row of ``X`` into ``Q``; returns the status of each row."""
-    status = np.zeros(X.shape[0], dtype=np.int64)
-    for k in range(X.shape[0]):
-        Q[k, 0], Q[k, 1], status[k] = igm_point(p, X[k, 0], X[k, 1])
-    return status
-
-
-@kernel
-def dgm_batch(p, Q, X):
-    """DGM of every row of ``Q`` into ``X``; returns the status of each row."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        X[k, 0], X[k, 1], status[k] = dgm_point(p, Q[k, 0], Q[k, 1])
-    return status
-
-
-@kernel
-def jacobian_batch(p, Q, J, inverse):
-    """``J_m`` (or ``J_m⁻¹`` if ``inverse``) at every row of ``Q`` into ``J`` (N, 2, 2)."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        _, _, a, b, c, d, _, _, st = kinematics_point(p, Q[k, 0], Q[k, 1], 0.0, 0.0)
-        status[k] = st
-        if inverse and st == OK:
-            det = a * d - b * c
-            a, b, c, d = d / det, -b / det, -c / det, a / det
-        J[k, 0, 0], J[k, 0, 1], J[k, 1, 0], J[k, 1, 1] = a, b, c, d
-    return status
-
-
-@kernel
-def jdot_qdot_batch(p, Q, Qd, out):
-    """``J̇_m q̇`` at every row of ``Q, Qd`` into ``out``."""
-    status = np.zeros(Q.shape[0], dtype=np.int64)
-    for k in range(Q.shape[0]):
-        r = kinematics_point(p, Q[k, 0], Q[k, 1], Qd[k, 0], Qd[k, 1])
-        out[k, 0], out[k, 1], status[k] = r[6], r[7], r[8]
-    return status
+@njit(inline="always")
+def jacobian_inverse_point(p, q1, q2):
+    """``J_m⁻¹`` at one configuration: ``(K00, K01, K10, K11, status)``, rad/m (zeros unless OK)."""
+    _, _, a, b, c, d, _, _, st = kinematics_point(p, q1, q2, 0.0, 0.0)
+    if st != OK:
+        return a, b, c, d, st
+    det = a * d - b * c
+    return d / det, -b / det, -c / det, a / det, OK
 
 
 @njit(inline="always")
@@ -730,54 +526,7 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
     return OK, math.sqrt((s + root) / max(s - root, 1e-300))
 
 
-# -- the Robot kernel contract (pkmctl.robots.base), inlined into every caller ------------------
-
-
-@njit(inline="always")
-def igm(p, X, q):
-    """IGM of ``X`` into ``q``; returns the status."""
-    q[0], q[1], st = igm_point(p, X[0], X[1])
-    return st
-
-
-@njit(inline="always")
-def dgm(p, q, X):
-    """DGM of ``q`` into ``X``; returns the status."""
-    X[0], X[1], st = dgm_point(p, q[0], q[1])
-    return st
-
-
-@njit(inline="always")
-def kinematics(p, q, qd, X, J, jdqd):
-    """``X = DGM(q)``, ``J_m`` and ``J̇_m q̇`` at ``(q, q̇)``; returns the status."""
-    x, z, J00, J01, J10, J11, jx, jz, st = kinematics_point(p, q[0], q[1], qd[0], qd[1])
-    X[0], X[1], jdqd[0], jdqd[1] = x, z, jx, jz
-    J[0, 0], J[0, 1], J[1, 0], J[1, 1] = J00, J01, J10, J11
-    return st
-
-
-@njit(inline="always")
-def forward_dynamics(p, s, so, tau, to, out, oo):
-    """Full model: ``q̈`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]``,
-    ``τ = tau[to:to+n]``; returns the status."""
-    out[oo], out[oo + 1], st = forward_dynamics_point(p, s[so], s[so + 1], s[so + 2], s[so + 3], tau[to],
-                                                      tau[to + 1])
-    return st
-
-
-@njit(inline="always")
-def simplified_dynamics(p, s, so, tau, to, out, oo):
-    """Simplified model: ``q̈`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]``,
-    ``τ = tau[to:to+n]``; returns the status."""
-    out[oo], out[oo + 1], st = simplified_dynamics_point(p, s[so], s[so + 1], s[so + 2], s[so + 3], tau[to],
-                                                         tau[to + 1])
-    return st
-
-
-@njit(inline="always")
-def configuration_status(p, q):
-    """0 in the elbows-out working mode away from singularities, else a status code."""
-    return configuration_status_point(p, q[0], q[1])
+# -- the robot's own entries of the kernel contract (pkmctl.robots.base) ------------------------
 
 
 @njit(inline="always")
@@ -840,23 +589,3 @@ def inverse_dynamics_point(p, q1, q2, d1, d2, a1, a2):
     t1 = Ia * a1 + fv * d1 - Mg * l * math.cos(q1) + Mt * (J00 * ax + J10 * az)
     t2 = Ia * a2 + fv * d2 - Mg * l * math.cos(q2) + Mt * (J01 * ax + J11 * az)
     return t1, t2, OK
-
-
-@njit(inline="always")
-def inverse_dynamics(p, s, so, acc, ao, out, oo):
-    """Full model solved for the torque: ``τ = M(q) q̈ + h(q, q̇)`` (N·m) into ``out[oo:oo+n]`` from
-    ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` and ``q̈ = acc[ao:ao+n]``; returns the status."""
-    out[oo], out[oo + 1], st = inverse_dynamics_point(p, s[so], s[so + 1], s[so + 2], s[so + 3], acc[ao],
-                                                      acc[ao + 1])
-    return st
-
-
-@njit(inline="always")
-def task_kinematics(p, s, so, out, oo):
-    """``X`` (m), ``J_m`` row-major (m·n) and ``J̇_m q̇`` (m) at ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]``
-    into ``out[oo:oo+2m+mn]``, flat (no 2-D array in a caller's period); returns the status."""
-    x, z, J00, J01, J10, J11, jx, jz, st = kinematics_point(p, s[so], s[so + 1], s[so + 2], s[so + 3])
-    out[oo], out[oo + 1] = x, z
-    out[oo + 2], out[oo + 3], out[oo + 4], out[oo + 5] = J00, J01, J10, J11
-    out[oo + 6], out[oo + 7] = jx, jz
-    return st
