@@ -2,8 +2,11 @@
 behave as their laws say (PID with K_i = 0 is pkmctl's PD bit for bit; the filtered difference
 is a first-order filter of the backward difference), from Python and from the command line."""
 
+import filecmp
+import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +15,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+import pkmctl
 from pkmctl import registry
 from pkmctl.control import CONTROLLERS
 from pkmctl.errors import PkmctlError
@@ -20,7 +24,8 @@ from pkmctl.loop import simulate
 from pkmctl.observers import OBSERVERS
 from pkmctl.scenario import load_scenario
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "extending.md"
 CLI = [sys.executable, "-m", "pkmctl.cli"]
 BLOCK = re.compile(r"^```(\w+)\n(.*?)^```", re.M | re.S)
 
@@ -60,8 +65,8 @@ def folder(tmp_path_factory):
 
 
 def test_the_doc_has_the_module_the_python_use_the_scenario_file_and_the_command():
-    assert set(files()) == {"my_components.py", "pid_table4.toml"}
-    assert len(blocks("python")) == 2 and len(blocks("console")) == 1
+    assert set(files()) == {"my_components.py", "pid_table4.toml", "yoke.py"}
+    assert len(blocks("python")) == 4 and len(blocks("console")) == 2
 
 
 def test_the_docs_python_example_runs_with_the_registered_kinds(folder):
@@ -184,3 +189,47 @@ def test_the_docs_command_runs_the_user_components(folder, tmp_path):
                          env={**os.environ, variable: value})
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "results" / "pid_table4.npz").exists()
+
+
+def _robot_usage() -> str:
+    """The doc's Python block that uses the robot it defines."""
+    return next(b for b in blocks("python") if "Yoke" in b and not b.startswith("# file: "))
+
+
+def _changed(before: Path, after: Path) -> set[str]:
+    """The ``.py`` files of ``after`` that are new or differ from ``before``, relative paths."""
+    out = set()
+    for path in after.rglob("*.py"):
+        rel = path.relative_to(after)
+        old = before / rel
+        if not old.exists() or not filecmp.cmp(old, path, shallow=False):
+            out.add(rel.as_posix())
+    return out
+
+
+@pytest.mark.slow
+def test_the_docs_robot_is_one_file_that_passes_the_robot_checks_and_runs_the_dual_mode(tmp_path):
+    """The doc's robot, saved as one file in a copy of the package, with the generator run: the only other
+    files that change are the generated ones, the robot passes every robot's checks and the Dual Mode
+    tracks its stroke."""
+    package = Path(pkmctl.__file__).resolve().parent
+    copy = tmp_path / "src" / "pkmctl"
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "robots" / "yoke.py").write_text(files()["yoke.py"], encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "src"), str(ROOT)])}
+    gen = subprocess.run([sys.executable, "-m", "pkmctl.robots.codegen"], capture_output=True, text=True,
+                         timeout=600, env=env, cwd=tmp_path)
+    assert gen.returncode == 0, gen.stderr
+    assert _changed(package, copy) == {"robots/yoke.py", "robots/adapters/yoke.py", "robots/model.py"}
+    script = _robot_usage() + (
+        "\nimport json\nimport numpy as np\nfrom tests.robots import generic\n"
+        "generic.check_all(robot)\n"
+        "print('RESULT', json.dumps({'controller': run.meta['controller'], 'kind': scenario.robot.kind,"
+        " 'rms_mm': run.metrics()['measured']['rms_mm'],"
+        " 'finite': bool(np.all(np.isfinite(run['tau'])))}))\n")
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=3000,
+                         env=env, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    result = json.loads(res.stdout.split("RESULT ", 1)[1])
+    assert (result["controller"], result["kind"], result["finite"]) == ("dual_mode", "yoke", True)
+    assert max(result["rms_mm"].values()) < 2.0, result  # 1 % of the 200 mm stroke
