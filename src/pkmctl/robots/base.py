@@ -4,7 +4,8 @@ A robot is two things:
 
 1. a frozen **parameter object** (geometry and dynamics, validated), with NumPy-level methods that
    check their input and raise :class:`~pkmctl.errors.KinematicsError` naming the point instead of
-   returning NaN — the :class:`Robot` protocol below;
+   returning NaN — the :class:`Robot` protocol below, which
+   :class:`~pkmctl.robots.facade.ParallelRobot` implements once from a robot module's point kernels;
 2. a **packed parameter vector** (:meth:`Robot.packed`, float64) and compiled model kernels that
    read it. The kernels are Numba functions compiled with ``inline="always"``, so that a plant,
    an observer or a controller that calls them gets the model inlined into its own compiled step:

@@ -52,6 +52,11 @@ def adapters_of(module_name: str):
     return importlib.import_module(f"{package}.adapters.{name}")
 
 
+def _from_dynamics(name: str, doc: str) -> property:
+    """A read-only property returning the dynamics field or property ``name``."""
+    return property(lambda self: getattr(self.dynamics, name), doc=doc)
+
+
 class ParallelRobot:
     """The NumPy facade of a robot: validated input, the compiled batch kernels, errors naming the point.
 
@@ -77,35 +82,17 @@ class ParallelRobot:
         return adapters_of(type(self).__module__)
 
     # -- the simplified model's parameters (defaults read the dynamics) ---------------------
-    @property
-    def I_a(self) -> float:
-        """Per-joint actuated inertia, kg·m²."""
-        return self.dynamics.I_a
-
-    @property
-    def M_tot(self) -> float:
-        """Mass moving with the platform, kg."""
-        return self.dynamics.M_tot
-
-    @property
-    def M_g(self) -> float:
-        """Arm gravity coefficient, N (the gravity torque of joint ``i`` is ``M_g l cos q_i``)."""
-        return self.dynamics.M_g
-
-    @property
-    def f_v(self) -> float:
-        """Viscous friction at each joint, N·m·s/rad."""
-        return self.dynamics.f_v
+    I_a = _from_dynamics("I_a", "Per-joint actuated inertia, kg·m².")
+    M_tot = _from_dynamics("M_tot", "Mass moving with the platform, kg.")
+    M_g = _from_dynamics("M_g", "Arm gravity coefficient, N (the gravity torque of joint ``i`` is "
+                         "``M_g l cos q_i``).")
+    f_v = _from_dynamics("f_v", "Viscous friction at each joint, N·m·s/rad.")
+    gravity = _from_dynamics("g", "Gravity along the vertical axis (pointing down), m/s².")
 
     @property
     def arm_length(self) -> float:
         """Arm length ``l``, m."""
         return self.geometry.l
-
-    @property
-    def gravity(self) -> float:
-        """Gravity along the vertical axis (pointing down), m/s²."""
-        return self.dynamics.g
 
     gravity_identifiable = True
 
