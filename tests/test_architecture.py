@@ -230,3 +230,47 @@ def test_a_simulation_imports_no_library_only_other_commands_need():
     imported, pool = res.stdout.splitlines()
     assert imported == "", f"imported {imported}"
     assert pool == "False", "Numba's thread pool was started"
+
+
+def _defined_names(tree: ast.Module) -> set[str]:
+    """The names a module defines at its top level (functions, classes, constants)."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            for target in node.targets:
+                names |= {e.id for e in (target.elts if isinstance(target, ast.Tuple) else [target])
+                          if isinstance(e, ast.Name)}
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return names
+
+
+def _declared_all(tree: ast.Module) -> list[str] | None:
+    """The module's ``__all__`` (``[]`` when computed, not written out; None when absent)."""
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__"
+                                                for t in node.targets):
+            try:
+                return list(ast.literal_eval(node.value))
+            except ValueError:
+                return []
+    return None
+
+
+def test_every_module_with_a_public_api_declares_it_in_all():
+    """``__all__`` in each module that defines public names, and each of its names bound there."""
+    missing, unbound = [], []
+    for name, path in MODULES.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        declared, defined = _declared_all(tree), _defined_names(tree)
+        if declared is None:
+            if any(not n.startswith("_") for n in defined - {"__all__"}):
+                missing.append(name)
+            continue
+        imported = {(a.asname or a.name).split(".")[0] for node in tree.body
+                    if isinstance(node, ast.Import | ast.ImportFrom) for a in node.names}
+        unbound += [f"{name}.{n}" for n in declared if n not in defined | imported]
+    assert not missing, f"modules without __all__: {missing}"
+    assert not unbound, f"__all__ names nothing of that name: {unbound}"

@@ -50,6 +50,12 @@ from PIL import Image
 from pkmctl.errors import AnimationError
 from pkmctl.signals import handled
 
+__all__ = [
+    "DEFAULT_MAGNIFY", "DEFAULT_SLOWDOWN", "FORMATS", "MAX_FRAMES", "MODE_NAMES", "PaletteGifWriter",
+    "RgbaFFMpegWriter", "RunPanel", "View", "animate", "blitted_frames", "build_figure", "check_run",
+    "frame_indices", "gif_palette", "magnified", "robot_of", "supervisor_text", "view_of"
+]
+
 FORMATS = {".gif": "pillow", ".mp4": "ffmpeg"}
 """Animation file suffixes and the matplotlib writer each needs."""
 

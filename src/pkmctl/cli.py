@@ -41,6 +41,8 @@ from pkmctl.commands.common import (
 from pkmctl.errors import INTERRUPTED, PkmctlError
 from pkmctl.experiments import EXPERIMENTS
 
+__all__ = ["app", "keys", "main", "refuse_empty_values", "report", "reproduce", "run", "stability", "sweep"]
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   rich_markup_mode=None,
                   help="Control of parallel kinematic manipulators at very high accelerations.")

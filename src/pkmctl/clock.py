@@ -24,6 +24,11 @@ import time
 
 import numpy as np
 
+__all__ = [
+    "DEFAULT_SPIN_NS", "Lateness", "MCL_CURRENT", "MCL_FUTURE", "Pacer", "now_ns", "realtime_privileges",
+    "release_memory_lock", "restore_scheduling", "scheduling"
+]
+
 now_ns = time.monotonic_ns
 """The clock every deadline is on (``CLOCK_MONOTONIC``, shared by the processes of one host)."""
 

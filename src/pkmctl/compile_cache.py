@@ -18,6 +18,11 @@ from pathlib import Path
 
 from numba.core import caching
 
+__all__ = [
+    "InTreeLocator", "PACKAGE", "SOURCE_STAMP", "UserProvidedLocator", "UserWideLocator", "install",
+    "kernels_cached", "source_stamp"
+]
+
 PACKAGE = Path(__file__).resolve().parent
 
 

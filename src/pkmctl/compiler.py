@@ -32,6 +32,8 @@ from numba import njit
 
 from pkmctl import compile_cache as _compile_cache  # noqa: F401  (its locators before any kernel is cached)
 
+__all__ = ["PROPAGATES_COPIES", "kernel"]
+
 try:
     from numba.core import postproc
     from numba.core.compiler import CompilerBase, DefaultPassBuilder

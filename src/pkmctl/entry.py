@@ -13,6 +13,8 @@ import sys
 
 from pkmctl.errors import INTERRUPTED
 
+__all__ = ["main"]
+
 
 def main() -> None:
     """Import the command line and run it; a Ctrl-C while importing is exit code 130 and one line."""

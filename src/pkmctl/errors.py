@@ -13,6 +13,13 @@ hierarchy, every class a :class:`PkmctlError`::
 
 from __future__ import annotations
 
+__all__ = [
+    "AnimationError", "CalibrationLogError", "ContainerError", "DivergenceError", "ExcitationError",
+    "HardwareError", "INTERRUPTED", "IdentificationError", "KinematicsError", "MissingDependencyError",
+    "MujocoMissingError", "OutputError", "PkmctlError", "ProtocolError", "ResourceError", "RunFileError",
+    "ScenarioError", "SetupError", "SynthesisError"
+]
+
 INTERRUPTED = "pkmctl: interrupted; nothing was written"
 """The one line a Ctrl-C prints (exit code 130), during the imports as during a command."""
 

@@ -15,6 +15,12 @@ import numpy as np
 
 from pkmctl.plotting import save_figure, subplots
 
+__all__ = [
+    "JOINT_NOTE", "TORQUE_NOTE", "error_figure", "legend_below", "legend_right", "path_figure",
+    "torque_figure", "tracking_figure", "trajectory_figure", "velocity_error_figure",
+    "velocity_tracking_figure"
+]
+
 _STYLES = ("--", "-", ":", "-.", (0, (5, 1, 1, 1)))
 JOINT_NOTE = "joint i: actuated joint i, measured by the encoder of motor i through the 21:1 gear"
 TORQUE_NOTE = "τ_i: torque applied to joint i, at the arm side of the 21:1 gearbox"

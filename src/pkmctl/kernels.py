@@ -44,6 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import types
 
+__all__ = [
+    "CONTROLLER_STEP", "Component", "OBSERVER_STEP", "PLANT_CHECK", "PLANT_DERIV", "PLANT_SENSE",
+    "REFERENCE_ROW", "VIBRATION_STEP"
+]
+
 _V = types.float64[::1]
 
 PLANT_DERIV = types.void(_V, _V, _V, _V)

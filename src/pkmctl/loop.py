@@ -53,6 +53,14 @@ from pkmctl.schema import derived
 from pkmctl.supervisor import STOPPED as SUPERVISOR_STOPPED
 from pkmctl.supervisor import TORQUE_OFF as SUPERVISOR_TORQUE_OFF
 
+__all__ = [
+    "BATCH_SIGNATURE", "BOUND_DERIV", "BoundDeriv", "BoundDerivType", "INVALID_CONFIGURATION",
+    "LOOP_SIGNATURE", "NON_FINITE", "OK", "PreparedRun", "STOPPED", "bind_deriv", "built", "check_memory",
+    "closed_loop", "closed_loop_batch", "command_delay", "divergence", "estimate_memory", "integrate_held",
+    "integrate_period", "loop_arguments", "model_robot", "nominal_robot", "prepare", "rk4_step",
+    "run_batch", "run_compiled", "simulate", "step_plant"
+]
+
 OK, NON_FINITE, INVALID_CONFIGURATION, STOPPED = 0, 1, 2, 3
 
 _V = types.float64[::1]

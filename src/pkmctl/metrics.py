@@ -34,6 +34,12 @@ import numpy as np
 
 from pkmctl.compiler import kernel
 
+__all__ = [
+    "MOTOR_BAND_MRAD", "PLATFORM_BAND_MM", "columns", "dominant_frequency", "error_peaks",
+    "residual_oscillation", "rms", "run_metrics", "saturation", "stop_point_errors", "velocity_estimation",
+    "window_slices"
+]
+
 PLATFORM_BAND_MM = 0.1
 """Settling band of the platform's residual oscillation, mm."""
 MOTOR_BAND_MRAD = 0.1

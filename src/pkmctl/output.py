@@ -21,6 +21,8 @@ from pathlib import Path
 
 from pkmctl.errors import PkmctlError
 
+__all__ = ["finite_json", "markdown_table", "staged_output", "writable_folder", "write_csv", "write_json"]
+
 
 def _folder_path(out: str | Path) -> Path:
     """``out`` as a path; an empty one (which the system reads as the current folder) is refused."""

@@ -25,6 +25,8 @@ from numba import njit
 
 from pkmctl.supervisor import supervise
 
+__all__ = ["control_period", "control_period_aux", "joint_angles"]
+
 
 @njit(inline="always")
 def control_period(k, counter, observe, qm, fresh, late, operator, ref, tau_prev, rp, obs_step, op, ostate,

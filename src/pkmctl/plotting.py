@@ -13,6 +13,8 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
+__all__ = ["save_figure", "subplots"]
+
 
 def subplots(nrows: int = 1, ncols: int = 1, **kwargs):
     """A new figure and its axes, like ``pyplot.subplots`` but owned by no global figure manager.

@@ -18,6 +18,12 @@ import math
 
 from pkmctl.schema import Bound
 
+__all__ = [
+    "ADAPTATION", "CONDITION", "FREQUENCY", "GAIN", "GRAVITY", "GRAVITY_FORCE", "INERTIA", "JOINT_ANGLE",
+    "JOINT_SPEED", "LENGTH", "MASS", "MEMORY_MB", "MOTION_TIME", "OBSERVER_TIME", "SATURATION_SLOPE",
+    "SMOOTHING_SPEED", "STILL_SPEED", "STOP_TIME", "SURFACE_RATE", "TORQUE", "TORQUE_RATE", "VISCOUS"
+]
+
 LENGTH = Bound(5.0, "longer than any link or stroke of an industrial parallel robot (the largest "
                     "Deltas reach about 1.6 m)")
 """A link length, stroke or workspace coordinate, m."""

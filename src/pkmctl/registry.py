@@ -33,6 +33,8 @@ from pathlib import Path
 
 from pkmctl.errors import PkmctlError
 
+__all__ = ["PLUGIN_GROUP", "PLUGIN_VARIABLE", "load_plugins", "register_controller", "register_observer"]
+
 PLUGIN_VARIABLE = "PKMCTL_PLUGINS"
 """Environment variable naming the user's component modules: module names or ``.py`` files, separated by
 ``os.pathsep``."""

@@ -48,6 +48,11 @@ from pkmctl.compiler import kernel
 from pkmctl.metrics import run_metrics
 from pkmctl.output import finite_json
 
+__all__ = [
+    "FLAGGED_SIGNALS", "Run", "assemble_run", "finite_signals", "measured_positions", "run_meta",
+    "supervisor_outcome", "task_positions"
+]
+
 
 @dataclass
 class Run:

@@ -59,6 +59,14 @@ from pkmctl.supervisor import SafetyConfig
 from pkmctl.trajectory import TRAJECTORIES
 from pkmctl.vibration import VIBRATION
 
+__all__ = [
+    "MAX_DEPTH", "MAX_FILE_BYTES", "ModelConfig", "NAME_PATTERN", "PlantConfig", "SECTION_CACHE",
+    "Scenario", "SensorConfig", "SimulationConfig", "apply_overrides", "check_name", "layer_items",
+    "load_scenario", "load_scenario_data", "numeric_kind", "parse_override", "parse_value",
+    "read_scenario_file", "reference_markdown", "resolve_scenario", "safe_name", "scenario_from_dict",
+    "scenario_with", "section_class", "set_keys", "shipped_scenarios", "split_key", "unit_of"
+]
+
 MAX_FILE_BYTES = 1 << 20
 """Largest scenario file read, bytes (a scenario is a few hundred bytes)."""
 

@@ -24,6 +24,11 @@ import typing
 
 from pkmctl.errors import ScenarioError
 
+__all__ = [
+    "Bound", "check_value", "derived", "descriptions", "field_type", "fields_by_key", "from_mapping",
+    "key_of", "param", "reference_rows", "validate", "value_image"
+]
+
 _CONSTRAINTS = ("min", "gt", "max", "lt", "choices")
 
 

@@ -13,6 +13,8 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
+__all__ = ["STOP_SIGNALS", "handled"]
+
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """The signals that ask a process to stop."""
 

@@ -40,6 +40,13 @@ import numpy as np
 from pkmctl.errors import PkmctlError, ScenarioError
 from pkmctl.sweep import executor, parse_grid, run_chunk
 
+__all__ = [
+    "Constraint", "Evaluation", "FAILED", "INFEASIBLE", "MAX_VARIATIONS", "NAMED_METRICS", "NamedMetric",
+    "Objective", "Param", "TuneResult", "check_metric_name", "check_params", "check_variations", "describe",
+    "evaluate", "metric_unit", "metric_value", "parse_constraint", "parse_param", "parse_worst_case",
+    "to_json", "tune", "write_outputs"
+]
+
 INFEASIBLE = 1e9
 """Score of a candidate that violates a constraint, times one plus its summed relative violation.
 

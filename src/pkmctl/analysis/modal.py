@@ -20,6 +20,8 @@ from scipy.linalg import eigh
 
 from pkmctl.plant.flexible import natural_frequencies
 
+__all__ = ["held_frequencies", "workspace_map"]
+
 
 def held_frequencies(robot, q: np.ndarray, k: float) -> np.ndarray:
     """Elastic frequencies (Hz, ascending) with the rotors held, at arm configuration ``q``."""

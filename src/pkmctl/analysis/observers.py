@@ -15,6 +15,8 @@ import numpy as np
 
 from pkmctl.observers.driver import observe
 
+__all__ = ["frequency_response", "resolution_study"]
+
 
 def _fit(signal: np.ndarray, t: np.ndarray, w: float) -> complex:
     """Complex amplitude ``c`` of ``Re(c e^{jωt})`` fitted to ``signal`` by least squares."""

@@ -18,6 +18,11 @@ import numpy as np
 
 from pkmctl.errors import PkmctlError
 
+__all__ = [
+    "FIGURE8", "ResidualBound", "assumptions", "c_of_dbar", "disturbance", "f", "f_max", "figure8_numbers",
+    "inertia_bounds", "inertia_bounds_box", "positive_interval", "s_argmax", "sliding_variable"
+]
+
 
 def _check_dbar(d_max: float, d_bar: float) -> None:
     if not d_bar > d_max:

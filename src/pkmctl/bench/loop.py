@@ -31,6 +31,11 @@ from pkmctl.loop import integrate_held, prepare, run_compiled, simulate
 from pkmctl.period import control_period
 from pkmctl.scenario import load_scenario
 
+__all__ = [
+    "FORKING_FIRST", "PERIODS_PER_RUN", "PeakMemory", "batch_throughput", "compile_times",
+    "integration_error", "loop_cost_us", "period_compute", "run", "steady_rate", "wall_efficiency"
+]
+
 _CHILD = ("import time; t = time.perf_counter(); from pkmctl.scenario import load_scenario; "
           "from pkmctl.loop import simulate; simulate(load_scenario('table4_dm')); "
           "print(time.perf_counter() - t)")

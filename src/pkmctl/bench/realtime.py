@@ -44,6 +44,14 @@ from pkmctl.errors import PkmctlError
 from pkmctl.runtime.kernel import stream_record
 from pkmctl.telemetry.ring import read
 
+__all__ = [
+    "BENCH_SETS", "BenchRobot", "DEFAULT_TRANSPORTS", "FIFO_PRIORITY", "FLOOR_SECONDS", "LIVE_ROUNDS",
+    "LIVE_TARGET_US", "MOTION", "PACINGS", "PACING_TEXT", "READY_TIMEOUT", "ROBOT_WATCHDOG", "SCENARIO",
+    "TABLE_HEADER", "TARGETS", "TRANSPORTS", "cycles_for", "floor_text", "live_comparison", "live_text",
+    "machine", "machine_floor", "markdown", "outcome_text", "record_cost", "run", "run_configuration",
+    "service_text", "table_rows"
+]
+
 TRANSPORTS = ("shm", "udp", "ethercat")
 DEFAULT_TRANSPORTS = ("shm", "udp")
 """The transports measured unless others are asked (``ethercat`` needs root)."""

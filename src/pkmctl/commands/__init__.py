@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
+__all__ = ["COMMANDS"]
+
 
 def _modules() -> tuple:
     names = [m.name for m in pkgutil.iter_modules(__path__) if m.name != "common"]

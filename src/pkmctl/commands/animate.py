@@ -10,6 +10,11 @@ import typer
 
 from pkmctl.commands.common import number, progress_bar, say
 
+__all__ = [
+    "DURATION_HELP", "EVERY_HELP", "FIT_HELP", "MAGNIFY_HELP", "ORDER", "OUT_HELP", "RUNS_HELP",
+    "SLOWDOWN_HELP", "VIEW_HELP", "animate", "load_runs", "register"
+]
+
 ORDER = 60
 
 RUNS_HELP = ("Saved runs (.npz or .mcap of pkmctl run, sweep --keep-signals or rt: simulations or robot "

@@ -12,6 +12,8 @@ import typer
 from pkmctl.commands.common import console, number, say
 from pkmctl.errors import PkmctlError
 
+__all__ = ["BATCH_MODES", "ORDER", "bench", "register"]
+
 ORDER = 90
 """Near the end of ``pkmctl --help``."""
 

@@ -20,6 +20,8 @@ from pkmctl.commands.common import (
     tls_settings,
 )
 
+__all__ = ["PARAM_HELP", "calibrate", "register"]
+
 PARAM_HELP = (
     "section.key=LO:HI, section.key[i]=LO:HI (motor i, from 0), section.key (the schema's range) "
     "or delay=LO:HI (periods); repeatable. Default: the documented set (docs/calibration.md)."

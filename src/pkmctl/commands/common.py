@@ -9,6 +9,12 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+__all__ = [
+    "LIVE_HELP", "LIVE_RATE", "LIVE_RATE_HELP", "LOG_FORMAT_HELP", "PROBABILITY", "SATURATION_WARNING",
+    "SCENARIO_HELP", "SEED", "SET_HELP", "TLS_CA", "TLS_CERT", "TLS_KEY", "WITH_HELP", "console",
+    "live_stream", "number", "print_notes", "progress_bar", "say", "tls_settings"
+]
+
 console = Console(stderr=True, highlight=False)
 
 SATURATION_WARNING = 0.05

@@ -10,6 +10,8 @@ import typer
 
 from pkmctl.commands.common import say
 
+__all__ = ["ORDER", "convert", "register"]
+
 ORDER = 70
 
 

@@ -12,6 +12,8 @@ import typer
 
 from pkmctl.commands.common import SEED, SET_HELP, number, print_notes, progress_bar, say
 
+__all__ = ["EXCITE_LABELS", "IDENTIFY_LABELS", "MIN_HARMONICS", "ORDER", "excite", "identify", "register"]
+
 ORDER = 40
 
 MIN_HARMONICS = 2

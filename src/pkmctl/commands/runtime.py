@@ -30,6 +30,11 @@ from pkmctl.commands.common import (
 )
 from pkmctl.errors import PkmctlError
 
+__all__ = [
+    "ORDER", "ROBOT_HELP", "float_list", "quiet_compiler", "register", "robot_sim", "rt", "signals_held",
+    "timing_phrase"
+]
+
 ORDER = 40
 """After ``reproduce``, ``run`` and ``sweep`` in ``pkmctl --help``."""
 

@@ -24,6 +24,8 @@ from pkmctl.commands.common import (
     tls_settings,
 )
 
+__all__ = ["CONSTRAINT_HELP", "NAMED_HELP", "OBJECTIVE_HELP", "WORST_CASE_HELP", "register", "tune"]
+
 NAMED_HELP = ("max_abs_error (|e|max, mm), peak_torque (N·m), torque_roughness (RMS of Δτ per period, "
               "N·m), saturation (fraction of the periods, 0 to 1)")
 OBJECTIVE_HELP = f"Metric to minimise: a named one, {NAMED_HELP}, or any flat metric column."

@@ -30,6 +30,11 @@ from pkmctl.control.glover_mcfarlane import LoopShapingDesign
 from pkmctl.errors import SynthesisError
 from pkmctl.lti import as_state_space
 
+__all__ = [
+    "ControllerPacked", "anti_windup_gain", "controller_offsets", "loop_shaping_step", "pack_controller",
+    "settling_time", "simulate_loop"
+]
+
 _V = types.float64[::1]
 
 

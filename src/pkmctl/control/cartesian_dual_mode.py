@@ -74,6 +74,8 @@ from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
+__all__ = ["CartesianDualMode", "CartesianDualModePacked", "cartesian_dual_mode_step", "scratch_size"]
+
 
 class CartesianDualModePacked(IntEnum):
     """Layout of the parameters: task-space gains, then ``a_nom`` (n + 3), then ``g_vec`` (m)."""

@@ -55,6 +55,11 @@ from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import Bound, param, validate
 
+__all__ = [
+    "CartesianComputedTorque", "KD_RULE", "KP_RULE", "POSITION_GAIN", "VELOCITY_GAIN",
+    "computed_torque_step", "pole_matched_gains", "scratch_size"
+]
+
 KP_RULE = 3540.0
 """Default ``K_p``, 1/s²: ``λ k`` of the design rule, :func:`pole_matched_gains` for Par2 with Table 3's
 DM (3539.8, rounded)."""

@@ -48,6 +48,11 @@ import scipy.linalg as sla
 from pkmctl.errors import SynthesisError
 from pkmctl.lti import StateSpace, as_state_space
 
+__all__ = [
+    "NCFRiccati", "RiccatiReport", "gamma_min_hankel", "hankel_singular_values", "ncf_controller",
+    "ncf_controller_discrete", "ncf_riccati", "normalized_left_coprime"
+]
+
 
 @dataclass(frozen=True)
 class RiccatiReport:

@@ -35,6 +35,11 @@ from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
+__all__ = [
+    "DualMode", "DualModePacked", "dm_adapt", "dm_torque", "dual_mode_step", "initial_estimate",
+    "integrate_projected", "packed_gains"
+]
+
 
 class DualModePacked(IntEnum):
     """Layout of the controller's parameters: gains, then ``a_nom`` (n + 2). The regressor's gravity

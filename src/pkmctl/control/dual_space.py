@@ -64,6 +64,8 @@ from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
+__all__ = ["DualSpace", "DualSpaceTail", "dual_space_step", "scratch_size"]
+
 _D = DualModePacked
 
 

@@ -56,6 +56,11 @@ from pkmctl.lti import (
     stability_margin,
 )
 
+__all__ = [
+    "LoopShapingDesign", "ROUTES", "band_damping", "discretise_design", "loop_responses",
+    "loop_shaping_design", "margin_sweep", "shaping_weights"
+]
+
 ROUTES = ("continuous", "discrete", "w-plane", "tustin")
 """Design routes: continuous AREs; discrete AREs; bilinear w-plane; continuous then Tustin."""
 
@@ -122,6 +127,23 @@ class LoopShapingDesign:
 
 
 def shaping_weights(plant: StateSpace, W1, W2) -> tuple[StateSpace, StateSpace]:
+    """The weights ``W_1`` (input side, dynamic) and ``W_2`` (output side, static) of ``G_s = W_2 G W_1``
+    as state-space systems, identities where not given.
+
+    Parameters
+    ----------
+    plant : StateSpace
+        ``G``, ``p`` outputs (m/s²) and ``m`` inputs (V).
+    W1 : StateSpace or array_like or None
+        Input weight, ``m × m``.
+    W2 : array_like or None
+        Output gain matrix, ``p × p``.
+
+    Raises
+    ------
+    ValueError
+        If ``W2`` has dynamics.
+    """
     p, m = plant.shape
     W1s = as_state_space(np.eye(m) if W1 is None else W1)
     W2s = as_state_space(np.eye(p) if W2 is None else W2)

@@ -39,6 +39,8 @@ from pkmctl.lti import (
     stability_margin,
 )
 
+__all__ = ["RouteResult", "compare_routes", "ncf_generalized_plant", "slycot_controller"]
+
 
 def ncf_generalized_plant(shaped) -> StateSpace:
     """The generalised plant whose lower LFT with ``K`` is :func:`four_block`.

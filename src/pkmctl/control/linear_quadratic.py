@@ -26,6 +26,11 @@ from scipy.linalg import expm, solve_discrete_are
 
 from pkmctl.errors import ScenarioError
 
+__all__ = [
+    "estimator_radius", "kalman_gain", "linearise", "lq_gain", "regulator_radius", "spectral_radius",
+    "zero_order_hold"
+]
+
 
 def linearise(deriv, pp: np.ndarray, x0: np.ndarray, u0: np.ndarray, eps: float = 1e-6
               ) -> tuple[np.ndarray, np.ndarray]:

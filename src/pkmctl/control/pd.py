@@ -18,6 +18,8 @@ from pkmctl.kernels import CONTROLLER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
+__all__ = ["PD", "pd_step"]
+
 
 @dataclass(frozen=True)
 class PD:

@@ -21,6 +21,10 @@ from numba import njit
 
 from pkmctl.errors import ScenarioError
 
+__all__ = [
+    "centre_scales", "check_square", "copy", "gravity_vector", "invert", "platform_mass", "task_inertia"
+]
+
 
 def check_square(robot, kind: str) -> tuple[int, int]:
     """``(n, m)`` of ``robot``; raise ScenarioError unless it has as many task axes as joints.

@@ -12,6 +12,8 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
+__all__ = ["EXPERIMENTS", "Experiment", "paper_scenario"]
+
 
 def paper_scenario(name: str, overrides: list[str] | None = None):
     """Load one of the shipped scenarios (``pkmctl/scenarios/NAME.toml``) with ``--set`` overrides."""

@@ -20,6 +20,11 @@ import numpy as np
 
 from pkmctl.experiments import paper_scenario
 
+__all__ = [
+    "DRAWN_FRACTION", "FPS", "GIF", "SCENARIOS", "SETTINGS", "SLOWDOWN", "magnification", "nice_below",
+    "reproduce"
+]
+
 SCENARIOS = {"PD": "table4_pd", "DM": "table4_dm"}
 """Column title → shipped scenario."""
 

@@ -50,6 +50,13 @@ from pkmctl.output import markdown_table, write_csv, write_json
 from pkmctl.plotting import save_figure, subplots
 from pkmctl.trajectory import PickAndPlace
 
+__all__ = [
+    "ADAPTIVE", "CONTROLLERS", "G_BRACKET", "G_LEVELS", "G_TOL", "OBSERVERS", "PAYLOADS", "ROW_TITLES",
+    "STEPS", "STROKE", "Study", "TAU_LIMIT", "adaptation_table", "bisect_max_g", "comparison_table",
+    "error_figure", "frozen_adaptation", "max_g_figure", "payload_figure", "reproduce", "robot_gains",
+    "robot_scenario", "scenario", "select_observers", "summary"
+]
+
 CONTROLLERS = {"Joint DM": "dual_mode", "Cartesian CT": "cartesian_computed_torque",
                "Cartesian DM": "cartesian_dual_mode", "Dual space": "dual_space"}
 """The compared controllers: label to ``controller.kind``."""

@@ -22,6 +22,8 @@ from pkmctl.output import markdown_table, write_json
 from pkmctl.plotting import save_figure, subplots
 from pkmctl.trajectory import sample_reference
 
+__all__ = ["COUNTS", "move_frequencies", "observers", "reproduce"]
+
 COUNTS = [2**k for k in range(9, 21)]
 
 

@@ -35,6 +35,13 @@ from pkmctl.plotting import save_figure, subplots
 from pkmctl.robots import Par2
 from pkmctl.vibration import bench as vb
 
+__all__ = [
+    "AMPLITUDES_MM", "BAND", "CAPTIONS", "CSV_HEADER", "DEEP", "EFFECTIVE", "FORCED_FRACTION", "FORCED_S",
+    "F_BEND", "MODES", "NOMINAL", "RELEASE_S", "TRANSIENT_S", "VARIANTS", "Variant", "WINDUP", "ZETA",
+    "anti_windup_gain", "bench_summary", "csv_rows", "design_figure", "findings", "markdown", "onset_mm",
+    "paper_bench", "reproduce", "study", "sweep", "sweep_figure", "time_figure", "windup_figure"
+]
+
 AMPLITUDES_MM = (0.025, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6, 3.2)
 """Initial tip deflections of the sweep, mm (at 3.2 mm the root strain of the arm is about 1000 ppm,
 the MFC's linear-elastic limit, and the accelerometer reads up to about 80 % of its ±200 g)."""

@@ -18,6 +18,8 @@ from pathlib import Path
 
 from pkmctl.experiments.runs import VOCABULARY
 
+__all__ = ["IMAGE_TYPES", "deviations", "markdown", "to_html", "write"]
+
 
 def deviations() -> str:
     """The deviations from the paper, as Markdown (shared with the README)."""

@@ -40,6 +40,13 @@ from pkmctl.plotting import save_figure, subplots
 from pkmctl.robots import Par2
 from pkmctl.trajectory import sample_reference
 
+__all__ = [
+    "CAPTIONS", "CASES", "Case", "INTRO", "MUJOCO_RUN", "PER_JOINT", "RUNS", "SCALED", "TORQUE_SIDE",
+    "error_figure", "inertia_ratio", "joint_inertia", "mujoco_comparison", "mujoco_section",
+    "reference_needs", "reproduce", "rms_norm", "scaled_gains", "scenarios", "simulate_case",
+    "sketch_figure", "table", "torque_figure"
+]
+
 RUNS = {"PD + HGO": "table4_pd", "DM + HGO": "table4_dm", "DM + LL": "table6_ll", "DM + ABG": "table6_abg"}
 """The four runs on every robot and the shipped scenario each starts from."""
 

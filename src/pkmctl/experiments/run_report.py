@@ -12,6 +12,8 @@ from pathlib import Path
 
 from pkmctl.output import markdown_table, write_csv
 
+__all__ = ["TIMING_ROWS", "notes", "timing_table", "write"]
+
 
 def _pair(values, fmt="[{:.2f}, {:.2f}]") -> str:
     if any(v is None for v in values):

@@ -10,6 +10,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+__all__ = [
+    "JOINTS", "JOINT_SENTENCE", "VOCABULARY", "figure_links", "gain_reading", "oscillation_cause",
+    "oscillation_cell", "oscillation_row_label", "saturation_cell", "simulate_all"
+]
+
 JOINTS = ("joint 1", "joint 2")
 """Names of the actuated joints in tables and figures."""
 

@@ -30,6 +30,12 @@ from pkmctl.observers import TrueVelocity
 from pkmctl.output import markdown_table, write_json
 from pkmctl.plotting import save_figure, subplots
 
+__all__ = [
+    "ASSUMPTIONS", "ASSUMPTION_WORDS", "MARGIN", "OBSERVER_NAMES", "TRANSIENT", "analyse_run",
+    "bound_versus_simulation", "ceil_significant", "controller_gains", "design_curves", "figure8",
+    "markdown", "reproduce", "suggest_d_bar", "summary"
+]
+
 MARGIN = 0.10
 """Relative margin of the suggested d̄ over the measured d_max (10 %)."""
 TRANSIENT = 0.05

@@ -22,6 +22,8 @@ from pkmctl.loop import run_batch
 from pkmctl.output import markdown_table, write_csv, write_json
 from pkmctl.plotting import save_figure, subplots
 
+__all__ = ["G_LEVELS", "M_TP", "PAIRS", "STROKE", "reproduce_accelerations", "reproduce_loads"]
+
 M_TP = np.linspace(0.5, 2.0, 7)
 G_LEVELS = np.arange(5.0, 41.0, 5.0)
 PAIRS = {"PD + HGO": "table4_pd", "DM + HGO": "table6_hgo", "DM + ABG": "table6_abg",

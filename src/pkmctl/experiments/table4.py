@@ -23,6 +23,8 @@ from pkmctl.experiments.runs import (
 )
 from pkmctl.output import markdown_table, write_csv, write_json
 
+__all__ = ["CAPTIONS", "PAPER", "ROWS", "SCENARIOS", "reproduce", "table"]
+
 PAPER = {
     "PD": {"error_peaks_mm": {"x": [-44.6, 44.9], "z": [-11.7, 6.2]},
            "stop_point_errors_mm": {"x": [-25.4, 25.7], "z": [-11.47, -11.71]}},

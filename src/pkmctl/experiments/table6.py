@@ -23,6 +23,8 @@ from pkmctl.experiments.runs import (
 )
 from pkmctl.output import markdown_table, write_csv, write_json
 
+__all__ = ["BASELINES", "CAPTIONS", "PAPER", "PAPER_COLUMNS", "reproduce", "scenarios", "table"]
+
 PAPER = {
     "ABG": {"x": [-1.47, 3.56], "z": [-0.49, 2.74], "signals": "More noisy"},
     "LL": {"x": [-4.39, 4.63], "z": [-0.49, 3.99], "signals": "More oscillating"},

@@ -37,6 +37,13 @@ from pkmctl.plotting import save_figure, subplots
 from pkmctl.run import assemble_run
 from pkmctl.vibration import VIBRATION
 
+__all__ = [
+    "BENDING", "CAPTIONS", "COMPOSITE", "END_POINT", "F_BEND", "G_LEVELS", "HIGH_GAIN", "PIEZO", "RIGID",
+    "SHAPERS", "TARGETS", "best_shaper", "composite_summary", "design_figures", "design_summary",
+    "lqg_figure", "markdown", "metrics", "piezo_designs", "reproduce", "robustness_cases", "route_rows",
+    "run_with", "saturation_figure", "scenario", "scheduled_case", "stages", "targets", "zoom_figures"
+]
+
 F_BEND = 40.0
 BENDING = [f"plant.bending_hz={F_BEND}", "plant.bending_zeta=0.01", "plant.substeps=4", "plant.piezo=true",
            "sensor.accelerometer=true"]

@@ -30,6 +30,12 @@ from pkmctl.plotting import save_figure, subplots
 from pkmctl.robots import G_EARTH
 from pkmctl.trajectory import PROFILES, Profile
 
+__all__ = [
+    "CAPTIONS", "FLEXIBLE", "G_LEVELS", "HALF_CYCLE", "MOTION_TIMES", "OBSERVERS", "RIGID_G_LEVELS",
+    "SHORT", "dwell_oscillation", "growth", "merged_label", "modal", "remedies", "reproduce",
+    "same_trajectories"
+]
+
 FLEXIBLE = ['plant.model="flexible"']
 OBSERVERS = {"ABG": "table6_abg", "LL": "table6_ll", "HGO": "table6_hgo"}
 G_LEVELS = (15.0, 20.0, 25.0, 30.0)

@@ -25,6 +25,16 @@ from enum import Enum, IntEnum, IntFlag
 
 from pkmctl.hardware.interface import DriveConfig, HardwareError
 
+__all__ = [
+    "COMMAND_PATTERNS", "COMMUNICATION_FAULT", "CONTROLWORDS", "CSP", "CST", "CSV", "Command", "ControlBit",
+    "DriveStateError", "ERROR_CODES", "Event", "INT16_MAX", "INT16_MIN", "INT32_MAX", "INT32_MIN", "Index",
+    "Mode", "POWERED_STATES", "PositionUnwrapper", "SDO_ABORT_TEXT", "STATE_PATTERNS", "SdoAbortError",
+    "State", "Status", "StatusBit", "TRANSITIONS", "Transition", "WATCHDOG_FAULT", "WORKSPACE_FAULT",
+    "command_transition", "decode_state", "decode_statusword", "describe_error_code", "event_transition",
+    "matching_commands", "permille_of", "permille_to_torque", "state_statusword", "torque_to_permille",
+    "wrap_int32"
+]
+
 INT16_MIN, INT16_MAX = -(2**15), 2**15 - 1
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 

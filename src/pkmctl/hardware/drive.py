@@ -39,6 +39,8 @@ from pkmctl.hardware.cia402 import (
 )
 from pkmctl.hardware.pdo import PdoEntry, PdoMapping
 
+__all__ = ["SimulatedDrive", "VirtualDrive"]
+
 
 class VirtualDrive:
     """One simulated drive: its CiA 402 state, driven by controlwords.

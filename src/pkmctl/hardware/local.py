@@ -27,6 +27,8 @@ from pkmctl.hardware.interface import Capabilities, Feedback, HardwareError, Har
 from pkmctl.hardware.sequencer import Sequencer
 from pkmctl.plant.sensors import read_counts, seed_encoder
 
+__all__ = ["ENABLE_ATTEMPTS", "LocalRobot", "SimulatedRobot"]
+
 ENABLE_ATTEMPTS = 16
 """Periods the simulated drives get to reach *operation enabled* (they need three)."""
 

@@ -15,6 +15,8 @@ import numpy as np
 
 from pkmctl.hardware.interface import HardwareError
 
+__all__ = ["FaultConfig", "FaultInjector"]
+
 
 @dataclass(frozen=True)
 class FaultConfig:

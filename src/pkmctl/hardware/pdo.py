@@ -14,6 +14,12 @@ from functools import cached_property
 
 from pkmctl.hardware.cia402 import Index
 
+__all__ = [
+    "CONTROLWORD", "DEFAULT_RX", "DEFAULT_TX", "ERROR_CODE", "MAX_TORQUE", "MODES_OF_OPERATION",
+    "MODES_OF_OPERATION_DISPLAY", "POSITION_ACTUAL_VALUE", "PdoEntry", "PdoMapping", "STATUSWORD",
+    "TARGET_TORQUE", "TORQUE_ACTUAL_VALUE"
+]
+
 _FORMATS = {"b": "int8", "B": "uint8", "h": "int16", "H": "uint16", "i": "int32", "I": "uint32",
             "q": "int64", "Q": "uint64"}
 

@@ -33,6 +33,12 @@ import numpy as np
 
 from pkmctl.errors import ProtocolError
 
+__all__ = [
+    "Command", "IDENTITY_TEXT", "MAGIC_SHM", "MAGIC_UDP", "Packet", "PacketType", "ShmLayout", "VERSION",
+    "identity_bytes", "identity_text", "pack", "robot_identity", "seqlock_read", "seqlock_write",
+    "shm_lock_path", "unpack"
+]
+
 VERSION = 2
 """Protocol version of both formats; a peer of another version is refused (2: the robot's identity in
 the shared-memory header and in WELCOME)."""

@@ -51,6 +51,8 @@ from pkmctl.hardware.interface import (
 from pkmctl.hardware.protocol import ProtocolError, ShmLayout, seqlock_read, seqlock_write, shm_lock_path
 from pkmctl.hardware.sequencer import FAULT_STATES, Sequencer
 
+__all__ = ["CyclicClient", "ENABLE_OPERATION", "QUICK_STOP", "SEQLOCK_RETRIES", "ShmRobot"]
+
 ENABLE_OPERATION = CONTROLWORDS[Command.ENABLE_OPERATION]
 """The controlword written with every torque while active (0x0F, holds *operation enabled*)."""
 

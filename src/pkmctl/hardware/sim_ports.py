@@ -34,6 +34,8 @@ from pkmctl.hardware.protocol import (
 from pkmctl.hardware.sim_robot import MAX_EVENTS, SimulatedRobot
 from pkmctl.hardware.udp import SequenceTracker
 
+__all__ = ["NAME_PATTERN", "RobotPort", "ShmPort", "UdpPort", "check_shm_name"]
+
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 """A shared-memory name: one file name in ``/dev/shm``."""
 

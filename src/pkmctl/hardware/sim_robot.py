@@ -26,6 +26,11 @@ from pkmctl.telemetry.ring import commit as ring_commit
 from pkmctl.telemetry.ring import off as ring_off
 from pkmctl.telemetry.ring import reserve as ring_reserve
 
+__all__ = [
+    "MAX_EVENTS", "PLANT_FAULT", "SimulatedRobot", "Trace", "WATCHDOG_FAULT", "stream_signals",
+    "stream_sync"
+]
+
 WATCHDOG_FAULT = cia402.WATCHDOG_FAULT
 """Error code of a watchdog trip (CiA 301: life guard or heartbeat error)."""
 

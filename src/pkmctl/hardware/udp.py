@@ -36,6 +36,8 @@ from pkmctl.hardware.interface import HardwareError
 from pkmctl.hardware.protocol import Packet, PacketType, ProtocolError, identity_text, pack, unpack
 from pkmctl.hardware.shm import CyclicClient
 
+__all__ = ["HELLO_INTERVAL", "SequenceTracker", "UdpRobot", "parse_address"]
+
 HELLO_INTERVAL = 0.1
 """Time between two HELLOs while waiting for the robot's answer, s."""
 

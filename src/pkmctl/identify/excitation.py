@@ -45,6 +45,11 @@ from pkmctl.errors import ExcitationError, KinematicsError
 from pkmctl.identify.regressor import extended_regressor, observation_matrix
 from pkmctl.trajectory.fourier import FourierTrajectory, task_reference_batch
 
+__all__ = [
+    "ConstraintCheck", "ExcitationLimits", "ExcitationResult", "MAX_HARMONICS", "MIN_BOX",
+    "check_constraints", "observation_condition", "optimize_excitation", "prior_scale"
+]
+
 MIN_BOX = 0.01
 """Smallest side of the Cartesian box, m: a smaller box leaves no room for an exciting motion."""
 

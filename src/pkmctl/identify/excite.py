@@ -20,6 +20,11 @@ from pkmctl.identify.excitation import (
     optimize_excitation,
 )
 
+__all__ = [
+    "ExcitationScenario", "PICK_AND_PLACE_G", "SAMPLES_PER_PERIOD", "STEP", "excite",
+    "pick_and_place_condition"
+]
+
 STEP = 10
 """Control periods between the samples of a condition number (5 ms at the paper's 0.5 ms)."""
 

@@ -54,6 +54,11 @@ from pkmctl.identify.settings import (
     named,
 )
 
+__all__ = [
+    "align_torque", "default_decimation", "filter_settings", "joint_derivatives", "parallel_filter",
+    "trajectory_bandwidth"
+]
+
 
 def trajectory_bandwidth(q, Ts: float, energy: float = BANDWIDTH_ENERGY) -> float:
     """Frequency below which ``energy`` of the joint velocities' energy lies, Hz.

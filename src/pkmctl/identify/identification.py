@@ -18,6 +18,8 @@ from pkmctl.identify.observations import check_inputs, prepare_experiment
 from pkmctl.identify.regressor import UNITS, parameter_names
 from pkmctl.identify.settings import LOW_SPEED, FilterSettings
 
+__all__ = ["CrossValidation", "Identification", "prediction_error"]
+
 
 def _group(names, values, n: int) -> dict:
     """``{"I_a": [v1, v2], "M_g": v}`` from per-joint names ``I_a1, I_a2`` and scalar ones."""

@@ -88,6 +88,8 @@ from pkmctl.identify.settings import (
     named,
 )
 
+__all__ = ["PASSES", "PROCESSING_VARIANTS", "identify"]
+
 PASSES = 50
 """Largest number of low-speed and outlier passes (module docstring, step 7)."""
 

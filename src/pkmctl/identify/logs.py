@@ -37,6 +37,11 @@ from pkmctl.identify.observations import check_inputs
 from pkmctl.identify.regressor import UNITS, parameter_names
 from pkmctl.identify.settings import FilterSettings, check_settings
 
+__all__ = [
+    "LogIdentification", "RunLog", "identify_log", "load_log", "parameters_table", "scenario_truth",
+    "torque_figure", "unit_of_parameter", "write_outputs"
+]
+
 
 @dataclass(frozen=True, eq=False)
 class RunLog:

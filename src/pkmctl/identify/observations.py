@@ -23,6 +23,8 @@ from pkmctl.identify.settings import (
     named,
 )
 
+__all__ = ["Experiment", "check_inputs", "prepare_experiment"]
+
 
 @dataclass(frozen=True, eq=False)
 class Experiment:

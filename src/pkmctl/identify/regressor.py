@@ -16,6 +16,8 @@ import numpy as np
 
 from pkmctl.errors import IdentificationError
 
+__all__ = ["UNITS", "check_rank", "extended_regressor", "observation_matrix", "parameter_names", "stack"]
+
 UNITS = {"I_a": "kg·m²", "f_v": "N·m·s/rad", "f_c": "N·m", "M_g": "N", "M_tot": "kg", "tau_offset": "N·m"}
 """Units of the identified parameters, by name without the joint number."""
 

@@ -13,6 +13,12 @@ import numpy as np
 
 from pkmctl.errors import IdentificationError
 
+__all__ = [
+    "BANDWIDTH_ENERGY", "CUTOFF_FACTOR", "DIFFERENTIATION_FACTOR", "EDGE_PERIODS", "FilterSettings",
+    "LOW_SPEED", "MAX_CUTOFF", "MAX_LEFT_OUT", "MIN_OUTLIER_SIGMA", "TORQUE_DELAY", "check_settings",
+    "is_number", "named"
+]
+
 BANDWIDTH_ENERGY = 0.99
 """Fraction of the joint-velocity energy below the trajectory bandwidth."""
 

@@ -24,6 +24,8 @@ from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import param, validate
 
+__all__ = ["AlphaBetaGamma", "alpha_beta_gamma_step"]
+
 
 @dataclass(frozen=True)
 class AlphaBetaGamma:

@@ -14,6 +14,8 @@ from numba import types
 from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP
 
+__all__ = ["observe"]
+
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
 

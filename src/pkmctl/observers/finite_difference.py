@@ -15,6 +15,8 @@ from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import validate
 
+__all__ = ["FiniteDifference", "finite_difference_step"]
+
 
 @dataclass(frozen=True)
 class FiniteDifference:

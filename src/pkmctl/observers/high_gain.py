@@ -40,6 +40,10 @@ from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.robots import model
 from pkmctl.schema import Bound, param, validate
 
+__all__ = [
+    "HighGain", "HighGainPacked", "POLE_COEFFICIENT", "SCRATCH", "high_gain_full_step", "high_gain_step"
+]
+
 
 class HighGainPacked(IntEnum):
     """Layout of the observer's parameters (its model is the nominal robot's, passed as ``rp``)."""

@@ -23,6 +23,8 @@ from pkmctl.errors import ScenarioError
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import param, validate
 
+__all__ = ["Kalman", "kalman_step", "steady_state_gain"]
+
 
 def steady_state_gain(Ts: float, jerk_psd: float, resolution: float) -> np.ndarray:
     """Steady-state Kalman gain ``K`` (3,) of the constant-acceleration model."""

@@ -27,6 +27,8 @@ from pkmctl.compiler import kernel
 from pkmctl.kernels import OBSERVER_STEP, Component
 from pkmctl.schema import param, validate
 
+__all__ = ["LeadLag", "lead_lag_step"]
+
 
 @dataclass(frozen=True)
 class LeadLag:

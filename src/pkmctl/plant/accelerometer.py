@@ -27,6 +27,11 @@ import numpy as np
 from pkmctl.plant.auxiliary import aux_channels
 from pkmctl.robots import G_EARTH
 
+__all__ = [
+    "Accelerometer", "BANDWIDTH_DEFAULT", "NOISE_DENSITY_DEFAULT", "RANGE_DEFAULT", "accelerometer_of",
+    "plane_gravity"
+]
+
 RANGE_DEFAULT = 200 * G_EARTH
 """Measurement range, ±m/s² (200 g)."""
 NOISE_DENSITY_DEFAULT = 100e-6 * G_EARTH

@@ -26,6 +26,11 @@ from numba import njit
 
 from pkmctl.errors import ScenarioError
 
+__all__ = [
+    "ActuationPacked", "FIELDS", "actuation_block", "effective_torque", "lag_rates", "lag_states",
+    "per_motor"
+]
+
 
 class ActuationPacked(IntEnum):
     """Layout of the block: flags, then per motor gain, offset, Coulomb, viscous, scratch (n each)."""

@@ -27,6 +27,10 @@ from numba import njit, types
 
 from pkmctl.compiler import kernel
 
+__all__ = [
+    "AuxPacked", "NO_AUX", "aux_channels", "draw_gaussians", "gaussian", "read_aux", "splitmix64", "uniform"
+]
+
 _MASK32 = (1 << 32) - 1
 
 

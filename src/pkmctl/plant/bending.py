@@ -81,6 +81,12 @@ from pkmctl.plant.piezo import Amplifier, AmplifierPacked, PiezoPatches, amplifi
 from pkmctl.plant.rigid import holding_torque
 from pkmctl.robots import model
 
+__all__ = [
+    "ACTUATION_FIXED", "BeamModes", "Bending", "BendingPacked", "ModalIntegrals", "arm_inertia",
+    "bending_check", "bending_deriv", "bending_of", "bending_plant", "bending_sense", "clamped_mass_modes",
+    "free_frequencies", "held_bending_frequencies", "mass_matrix", "modal_integrals", "piezo_of", "tip_mass"
+]
+
 ACTUATION_FIXED = int(ActuationPacked.PER_MOTOR)
 _GAUSS = np.polynomial.legendre.leggauss(96)
 _STIFF_STEP = 2.5

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["Plant"]
+
 
 @dataclass(frozen=True)
 class Plant:

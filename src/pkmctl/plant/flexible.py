@@ -36,6 +36,11 @@ from pkmctl.plant.component import Plant
 from pkmctl.plant.rigid import holding_torque
 from pkmctl.robots import model
 
+__all__ = [
+    "ACTUATION_FIXED", "FlexiblePacked", "Transmission", "arm_side", "flexible_check", "flexible_deriv",
+    "flexible_plant", "flexible_sense", "natural_frequencies"
+]
+
 ACTUATION_FIXED = int(ActuationPacked.PER_MOTOR)
 
 

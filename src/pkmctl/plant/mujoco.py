@@ -90,6 +90,11 @@ import numpy as np
 from pkmctl.errors import MujocoMissingError
 from pkmctl.robots.mechanism import ChainSpec, PlatformSpec
 
+__all__ = [
+    "DEFAULT_SOLIMP", "DEFAULT_TIMECONST", "DEFAULT_TIMESTEP", "INTEGRATORS", "MISSING", "MujocoPlant",
+    "PARTICLE_INERTIA", "import_mujoco", "mjcf", "mjcf_document", "mujoco_model", "open_loop"
+]
+
 MISSING = "the MuJoCo plant needs mujoco: pip install 'pkmctl[mujoco]'"
 """The message of :class:`MujocoMissingError`."""
 

@@ -44,6 +44,12 @@ from numba import njit
 
 from pkmctl.compiler import kernel
 
+__all__ = [
+    "ARM_SECTION_HEIGHT", "Amplifier", "AmplifierPacked", "K_P_DEFAULT", "MFC_M8528_P2", "MFC_THICKNESS",
+    "PATCH_X_DEFAULT", "PatchDatasheet", "PiezoPatches", "amplifier_output", "amplifier_rate",
+    "amplifier_step"
+]
+
 K_P_DEFAULT = 0.010
 """Bending moment per volt of one patch pair, N·m/V (module docstring)."""
 

@@ -26,6 +26,8 @@ from pkmctl.plant.actuation import ActuationPacked, actuation_block, effective_t
 from pkmctl.plant.component import Plant
 from pkmctl.robots import model
 
+__all__ = ["holding_torque", "ideal_rigid_deriv", "rigid_check", "rigid_deriv", "rigid_plant", "rigid_sense"]
+
 
 @kernel(PLANT_DERIV)
 def rigid_deriv(pp, x, tau, dx):

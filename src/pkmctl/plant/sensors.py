@@ -19,6 +19,10 @@ from numba import njit
 
 from pkmctl.compiler import kernel
 
+__all__ = [
+    "Encoder", "EncoderPacked", "disturbed", "read_angle", "read_counts", "seed_encoder", "start_encoder"
+]
+
 
 class EncoderPacked(IntEnum):
     """Layout of the encoder's parameter vector (:meth:`Encoder.packed`)."""

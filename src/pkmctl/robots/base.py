@@ -66,6 +66,11 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+__all__ = [
+    "G_EARTH", "OK", "Robot", "as_points", "check_non_negative", "check_positive",
+    "grouped_base_parameters", "with_base_parameters"
+]
+
 OK = 0
 """Status of a regular configuration (every robot uses 0 for it)."""
 

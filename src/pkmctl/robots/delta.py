@@ -94,6 +94,14 @@ from pkmctl.robots.linalg3 import inverse3 as _inverse3
 from pkmctl.robots.mechanism import ChainSpec, Mechanism, PlatformSpec, equivalent_arm, platform_split
 from pkmctl.schema import param, validate
 
+__all__ = [
+    "ACTUATOR_ANGLES", "CODE", "Delta", "DeltaConfig", "DeltaDynamics", "DeltaGeometry", "DeltaPacked",
+    "N_PACKED", "OK", "OTHER_MODE", "PARALLEL_SINGULAR", "SERIAL_SINGULAR", "UNREACHABLE", "arm_gravity",
+    "condition_number", "configuration", "configuration_status_point", "dgm_point",
+    "forward_dynamics_point", "igm_point", "inverse_dynamics_point", "jacobian_inverse_point",
+    "joint_reference", "kinematics_point", "simplified_dynamics_point"
+]
+
 CODE = 3
 """The Delta's dispatch code, entry 0 of its packed vector (Par2 is 1, the five-bar 2)."""
 

@@ -98,6 +98,11 @@ from pkmctl.robots.five_bar_kinematics import (  # noqa: F401  (the robot's poin
 from pkmctl.robots.mechanism import ChainSpec, Mechanism, PlatformSpec, equivalent_arm, platform_split
 from pkmctl.schema import param, validate
 
+__all__ = [
+    "FiveBar", "FiveBarConfig", "FiveBarDynamics", "FiveBarGeometry", "PLANES", "SEARCH_POINTS",
+    "arm_gravity", "forward_dynamics_point", "inverse_dynamics_point", "pack", "simplified_dynamics_point"
+]
+
 PLANES = ("horizontal", "vertical")
 """Orientations of the plane of motion: no gravity in it, or gravity along +y (y down)."""
 

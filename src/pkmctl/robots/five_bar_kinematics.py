@@ -18,6 +18,13 @@ from numba import njit
 from pkmctl.compiler import kernel
 from pkmctl.robots.base import OK
 
+__all__ = [
+    "ASSEMBLY_MODES", "CODE", "FiveBarPacked", "N_PACKED", "OTHER_ASSEMBLY_MODE", "OTHER_WORKING_MODE",
+    "PARALLEL_SINGULAR", "SERIAL_SINGULAR", "UNREACHABLE", "WORKING_MODES", "condition_number",
+    "configuration", "configuration_status_point", "dgm_point", "igm_point", "jacobian_inverse_point",
+    "joint_reference", "kinematics_point", "map_batch", "map_point", "mode_signs_point", "pose_status_point"
+]
+
 CODE = 2
 """The five-bar's dispatch code, entry 0 of its packed vector (Par2 is 1)."""
 

@@ -34,6 +34,14 @@ from pkmctl.robots.facade import ParallelRobot
 from pkmctl.robots.mechanism import ChainSpec, Mechanism, PlatformSpec, equivalent_arm, platform_split
 from pkmctl.schema import param, validate
 
+__all__ = [
+    "CODE", "N_PACKED", "OK", "OTHER_MODE", "PARALLEL_SINGULAR", "Par2", "Par2Config", "Par2Dynamics",
+    "Par2Geometry", "Par2Packed", "SERIAL_SINGULAR", "UNREACHABLE", "arm_gravity", "condition_number",
+    "configuration", "configuration_status_point", "dgm_point", "forearm_terms", "forward_dynamics_point",
+    "igm_point", "inverse_dynamics_point", "jacobian_inverse_point", "joint_reference", "kinematics_point",
+    "simplified_dynamics_point"
+]
+
 CODE = 1
 """Par2's dispatch code, entry 0 of its packed vector."""
 

@@ -13,6 +13,8 @@ import numpy as np
 
 from pkmctl.hardware.interface import HardwareError, HardwareInfo
 
+__all__ = ["URL_FORMS", "connect", "start_position", "write_outputs"]
+
 URL_FORMS = "local, shm://NAME, udp://HOST:PORT or ethercat://IFACE"
 
 

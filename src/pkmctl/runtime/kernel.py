@@ -22,6 +22,11 @@ from pkmctl.kernels import CONTROLLER_STEP, OBSERVER_STEP
 from pkmctl.period import control_period, joint_angles
 from pkmctl.telemetry import ring as _ring
 
+__all__ = [
+    "MAX_CATCH_UP", "RECORD_FIXED", "STEPS", "Steps", "StepsType", "bind", "record_signals", "rt_period",
+    "stream_record"
+]
+
 
 @structref.register
 class StepsType(types.StructRef):

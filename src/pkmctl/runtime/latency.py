@@ -24,6 +24,8 @@ import os
 import numpy as np
 from numba import njit
 
+__all__ = ["BINS", "BIN_NS", "CLOCK_MONOTONIC", "THRESHOLDS_US", "spin_floor"]
+
 THRESHOLDS_US = (20, 50, 100, 500, 1000)
 """Gap lengths counted, µs (multiples of :data:`BIN_NS`)."""
 BIN_NS = 10_000

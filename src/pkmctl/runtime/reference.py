@@ -13,6 +13,8 @@ import dataclasses
 import inspect
 import re
 
+__all__ = ["options_table", "robot_table", "safety_table"]
+
 
 def _parameters(cls) -> dict[str, str]:
     """``name → one-line description`` from the numpydoc Parameters section of ``cls``'s docstring."""

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["PERCENTILES", "timing_figure", "timing_summary"]
+
 PERCENTILES = (50.0, 99.0, 99.9)
 
 

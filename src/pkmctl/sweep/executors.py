@@ -27,6 +27,11 @@ from dataclasses import dataclass
 from pkmctl.errors import SetupError
 from pkmctl.sweep.runs import run_chunk
 
+__all__ = [
+    "CONNECT_TIMEOUT", "DaskExecutor", "LocalExecutor", "TLS", "check_address", "executor", "fork_pool",
+    "probe_scheduler"
+]
+
 CONNECT_TIMEOUT = 10.0
 """Seconds allowed to reach a Dask scheduler and hear its identity."""
 

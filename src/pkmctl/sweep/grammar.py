@@ -22,6 +22,8 @@ import numpy as np
 
 from pkmctl.errors import ScenarioError
 
+__all__ = ["MAX_AXIS", "SweepSpec", "check_keys", "parse_grid", "parse_sample", "split_top_level"]
+
 MAX_AXIS = 1_000_000
 """Most values one grid axis may have."""
 

@@ -14,6 +14,8 @@ import math
 import os
 from pathlib import Path
 
+__all__ = ["append_rows", "done_ids", "iter_rows", "read_rows"]
+
 
 def _finite(value):
     return None if isinstance(value, float) and not math.isfinite(value) else value

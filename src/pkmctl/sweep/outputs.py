@@ -13,6 +13,10 @@ import re
 import threading
 from pathlib import Path
 
+__all__ = [
+    "HEADLINE", "MAX_SERIES", "consolidate", "frame_of", "plot_metrics", "prepare_outputs", "write_summary"
+]
+
 HEADLINE = {
     "measured.rms_mm.x": "RMS error x [mm]",
     "measured.rms_mm.z": "RMS error z [mm]",

@@ -20,6 +20,8 @@ from pathlib import Path
 from pkmctl.errors import DivergenceError, PkmctlError, ScenarioError
 from pkmctl.sweep.log import append_rows
 
+__all__ = ["flatten", "memory_batches", "row_of", "run_chunk", "watch_parent"]
+
 
 def flatten(d: dict, prefix: str = "") -> dict:
     """Nested metrics → flat columns (``a.b.c``; list items as ``a.b[i]``)."""

@@ -29,6 +29,8 @@ from pkmctl.robots import G_EARTH, model
 from pkmctl.schema import param, validate
 from pkmctl.trajectory.reference import Reference, check_duration, check_reachable
 
+__all__ = ["FourierTrajectory", "REST_TOLERANCE", "series", "task_reference_batch"]
+
 REST_TOLERANCE = 1e-9
 """Largest ``|q̇(0)|`` (rad/s) and ``|q̈(0)|`` (rad/s²) of a series that starts at rest."""
 

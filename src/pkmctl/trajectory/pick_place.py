@@ -56,6 +56,8 @@ from pkmctl.trajectory.profiles import PROFILES, Profile
 from pkmctl.trajectory.reference import Reference, check_duration, check_reachable
 from pkmctl.trajectory.shaping import SHAPERS, impulses
 
+__all__ = ["ARCH_GRID", "PATHS", "PickAndPlace", "arch_peak", "arch_ratio", "lift_profile"]
+
 PATHS = ("segment", "arch")
 """Shapes of the go and return motions: a straight segment, or the lifted arch."""
 

@@ -22,6 +22,8 @@ from numpy.polynomial import Polynomial
 
 from pkmctl.errors import ScenarioError
 
+__all__ = ["PROFILES", "Profile"]
+
 
 @dataclass(frozen=True)
 class Profile:

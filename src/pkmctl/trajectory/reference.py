@@ -16,6 +16,8 @@ import numpy as np
 
 from pkmctl.errors import KinematicsError, ScenarioError
 
+__all__ = ["MIN_MOTION_PERIODS", "Reference", "check_duration", "check_reachable", "point_text"]
+
 MIN_MOTION_PERIODS = 4
 """A motion must last at least this many sampling periods."""
 

@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+__all__ = ["EI_TOLERANCE", "SHAPERS", "impulses", "residual_fraction"]
+
 SHAPERS = ("none", "zv", "zvd", "ei")
 EI_TOLERANCE = 0.05
 

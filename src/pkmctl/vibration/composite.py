@@ -87,6 +87,8 @@ from pkmctl.plant.sensors import EncoderPacked
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
+__all__ = ["CompositeControl", "composite_design", "composite_step"]
+
 _H = 17
 """Header: ``[N, M, R, NX, NK, TS, SUB, O_ETA, O_PP, L_PP, O_K, O_L, O_GC, O_GB, O_CTRL, O_RANGE, LP]``,
 ``LP = exp(−2π f_r T_s)`` (0: no low-pass)."""

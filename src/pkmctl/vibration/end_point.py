@@ -47,6 +47,8 @@ from pkmctl.plant.accelerometer import plane_gravity
 from pkmctl.robots import model
 from pkmctl.schema import param, validate
 
+__all__ = ["EndPointFeedback", "end_point_step"]
+
 _H = 8
 """Header: ``[N, M, TS, OMEGA, ELASTIC, G, VERT, LP]``, then ``D_e (m)``; ``LP = exp(−2π f_f T_s)``."""
 

@@ -29,6 +29,11 @@ from pkmctl.compiler import kernel
 from pkmctl.kernels import VIBRATION_STEP, Component
 from pkmctl.vibration import reduced_model as rm
 
+__all__ = [
+    "Experiment", "Identified", "excitation", "excitation_step", "held_reference", "held_run",
+    "identify_at", "identify_cached", "input_direction"
+]
+
 
 @kernel(VIBRATION_STEP)
 def excitation_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):

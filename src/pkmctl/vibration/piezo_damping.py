@@ -48,6 +48,11 @@ from pkmctl.plant.bending import piezo_of
 from pkmctl.schema import param, validate
 from pkmctl.vibration.identification import Experiment, Identified, identify_cached
 
+__all__ = [
+    "Design", "LoopShapingDamping", "checked", "design_on", "loop_shaping_stage_step", "peak_mode_hz",
+    "stage", "verification"
+]
+
 _H = 9
 """Header of the stage's parameters: ``[ND, P, N, AXIS, COLUMN, F0, SCHED, CP_LEN, ST_LEN]``."""
 

@@ -50,6 +50,11 @@ from scipy.optimize import least_squares
 from pkmctl.compiler import kernel
 from pkmctl.errors import IdentificationError
 
+__all__ = [
+    "FrequencyResponse", "ModalFit", "fit_modal_model", "frequency_response", "identify", "initial_modes",
+    "log_chirp", "modal_model", "prbs", "simulate_experiment"
+]
+
 # --------------------------------------------------------------------------------------------
 # Excitation signals and the simulated experiment
 # --------------------------------------------------------------------------------------------

@@ -20,6 +20,8 @@ from pkmctl.plant.auxiliary import aux_channels
 from pkmctl.plant.bending import bending_of, free_frequencies, held_bending_frequencies, piezo_of
 from pkmctl.plant.flexible import Transmission
 
+__all__ = ["RK4_LIMIT", "attach", "aux_signals", "channels", "check_step", "fastest_rate"]
+
 RK4_LIMIT = 2.5
 """Largest ``ω h`` allowed for the fastest mode or first-order state of a bending plant (RK4 is stable up
 to 2.78 on the real axis and 2.83 on the imaginary one)."""
