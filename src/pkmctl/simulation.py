@@ -92,7 +92,8 @@ def simulate_mujoco(scenario):
     """
     from pkmctl.errors import DivergenceError
     from pkmctl.hardware.mujoco import MujocoRobot
-    from pkmctl.runtime.session import RuntimeOptions, Session
+    from pkmctl.runtime.options import RuntimeOptions
+    from pkmctl.runtime.session import Session
 
     result = Session(scenario, MujocoRobot(scenario), RuntimeOptions(hold_time=0.0)).run()
     if result.outcome != "completed" or result.experiment is None:

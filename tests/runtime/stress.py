@@ -27,7 +27,8 @@ import numpy as np
 
 from pkmctl.hardware.robot_sim import read_robot_log
 from pkmctl.runtime import connect
-from pkmctl.runtime.session import RuntimeOptions, Session
+from pkmctl.runtime.options import RuntimeOptions
+from pkmctl.runtime.session import Session
 from pkmctl.scenario import load_scenario
 from pkmctl.supervisor import SupervisorPacked, SupervisorState, stop_bound
 from tests.hardware.test_robot_sim import RobotProcess, free_udp_port, unique_name

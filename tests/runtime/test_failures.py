@@ -18,7 +18,8 @@ from pkmctl import load_scenario
 from pkmctl.hardware.local import LocalRobot
 from pkmctl.hardware.robot_sim import read_robot_log
 from pkmctl.run import Run
-from pkmctl.runtime.session import RuntimeOptions, Session
+from pkmctl.runtime.options import RuntimeOptions
+from pkmctl.runtime.session import Session
 from tests.hardware.test_robot_sim import RobotProcess, compiled, free_udp_port, unique_name  # noqa: F401
 
 CLI = [sys.executable, "-m", "pkmctl.cli"]

@@ -18,7 +18,8 @@ from pkmctl.hardware.local import LocalRobot
 from pkmctl.observers import LeadLag
 from pkmctl.run import Run
 from pkmctl.runtime.kernel import rt_period
-from pkmctl.runtime.session import RuntimeOptions, Session
+from pkmctl.runtime.options import RuntimeOptions
+from pkmctl.runtime.session import Session
 
 CLI = [sys.executable, "-m", "pkmctl.cli"]
 PROGRESS = ("pkmctl: connected", "pkmctl: phase:")

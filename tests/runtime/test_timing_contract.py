@@ -11,7 +11,8 @@ import pytest
 
 from pkmctl.hardware.robot_sim import read_robot_log
 from pkmctl.runtime import connect
-from pkmctl.runtime.session import EXPERIMENT, RuntimeOptions, Session
+from pkmctl.runtime.options import RuntimeOptions
+from pkmctl.runtime.session import EXPERIMENT, Session
 from pkmctl.scenario import load_scenario
 from tests.hardware.test_robot_sim import RobotProcess, compiled, free_udp_port, unique_name  # noqa: F401
 

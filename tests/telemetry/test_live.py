@@ -71,7 +71,8 @@ def test_addresses_and_rates():
 
 def _session(live=None):
     from pkmctl.hardware.local import LocalRobot
-    from pkmctl.runtime.session import RuntimeOptions, Session
+    from pkmctl.runtime.options import RuntimeOptions
+    from pkmctl.runtime.session import Session
 
     sc = load_scenario("table4_dm")
     return Session(sc, LocalRobot(sc), RuntimeOptions(preflight=0.0), live=live).run()

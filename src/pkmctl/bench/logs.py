@@ -32,7 +32,8 @@ def _median_s(fn, repeats: int) -> float:
 def _logs(duration: float) -> dict:
     from pkmctl.hardware.local import LocalRobot
     from pkmctl.loop import simulate
-    from pkmctl.runtime.session import RuntimeOptions, Session
+    from pkmctl.runtime.options import RuntimeOptions
+    from pkmctl.runtime.session import Session
     from pkmctl.scenario import load_scenario
 
     base = load_scenario("table4_dm")

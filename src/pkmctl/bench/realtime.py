@@ -237,7 +237,8 @@ def run_configuration(transport: str, pacing: str, duration: float, live: bool =
     """
     from pkmctl.hardware.interface import HardwareError
     from pkmctl.runtime import connect
-    from pkmctl.runtime.session import EXPERIMENT, RuntimeOptions, Session
+    from pkmctl.runtime.options import RuntimeOptions
+    from pkmctl.runtime.session import EXPERIMENT, Session
     from pkmctl.scenario import load_scenario
 
     sets = [*MOTION, f"trajectory.cycles={cycles_for(duration)}", *BENCH_SETS]

@@ -99,7 +99,8 @@ def rt(
     quiet_compiler()
     from pkmctl.output import staged_output, writable_folder
     from pkmctl.runtime import connect, write_outputs
-    from pkmctl.runtime.session import RuntimeOptions, Session
+    from pkmctl.runtime.options import RuntimeOptions
+    from pkmctl.runtime.session import Session
     from pkmctl.scenario import load_scenario_data, scenario_from_dict
     from pkmctl.telemetry.runfile import parse_formats
 

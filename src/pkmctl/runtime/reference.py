@@ -52,7 +52,7 @@ def options_table() -> str:
     """The session's options and their defaults (the ``Session`` Python API; ``pkmctl rt`` sets
     ``rt_priority``, ``cpu``, ``busy_wait`` and ``status``)."""
     from pkmctl.output import markdown_table
-    from pkmctl.runtime.session import RuntimeOptions
+    from pkmctl.runtime.options import RuntimeOptions
 
     text = _parameters(RuntimeOptions)
     rows = [[f"`{f.name}`", f"`{_value(f.default)}`", text.get(f.name, "")]

@@ -44,7 +44,7 @@ import math
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -59,10 +59,18 @@ from pkmctl.clock import (
 from pkmctl.errors import ScenarioError
 from pkmctl.hardware.interface import Feedback, HardwareError
 from pkmctl.runtime.kernel import bind, rt_period
+from pkmctl.runtime.options import RuntimeOptions
+from pkmctl.runtime.records import (
+    PHASES,
+    RuntimeResult,
+    describe_trip,
+    experiment_run,
+    finite_torques,
+    session_run,
+)
 from pkmctl.runtime.timing import timing_summary
 from pkmctl.signals import handled
 from pkmctl.supervisor import (
-    NON_FINITE_SIGNALS,
     STOPPED,
     TORQUE_OFF,
     SupervisorState,
@@ -75,121 +83,10 @@ from pkmctl.telemetry.ring import off as ring_off
 __all__ = ["RuntimeOptions", "RuntimeResult", "Session", "PHASES", "SOFT", "EXPERIMENT", "RETURN"]
 
 SOFT, EXPERIMENT, RETURN = 0, 1, 2
-PHASES = ("soft start", "experiment", "return")
 
 _HALTED = frozenset({"switch on disabled", "ready to switch on", "switched on", "fault",
                      "not ready to switch on"})
 """Drive states in which the drives neither apply torque nor brake: the robot is held by its brakes."""
-
-
-@dataclass(frozen=True)
-class RuntimeOptions:
-    """How the session paces itself and moves the robot outside the experiment.
-
-    Parameters
-    ----------
-    rt_priority : int, optional
-        ``SCHED_FIFO`` priority; None keeps the normal scheduler.
-    cpu : int, optional
-        The CPU to run on.
-    busy_wait : bool
-        Spin for the whole wait instead of sleeping (on virtual machines whose idle CPUs wake up late).
-    spin_us : float
-        The last part of each wait spent spinning, µs.
-    phase : float
-        When in the robot's period the controller wakes, as a fraction after the robot's sync: late
-        enough for the robot's sample to have arrived (a simulated robot in another process
-        publishes it tens to hundreds of microseconds after its sync), early enough for the torque
-        to reach the robot before its next sync (the period's work takes tens of microseconds).
-    soft_speed : float
-        Peak joint speed of the soft start and the return, rad/s.
-    soft_gains : tuple of float
-        ``(K_p, K_d)`` of their PD, joint side, N·m/rad and N·m·s/rad.
-    soft_tau_max : float
-        Their torque limit, N·m.
-    hold_time : float
-        Holding time at the end of the return, s.
-    start_tolerance : int
-        Encoder counts within which the robot is at the reference's start (no soft start).
-    status : bool
-        Print a live one-line status (a few times a second, from another thread).
-    stop_budget : float
-        Rows reserved in the logs for a controlled stop after a trip, s.
-    brake_time : float
-        Longest time a category 0 stop waits, reading and logging, for the drives braking by
-        themselves to report the robot at rest, s.
-    preflight : float
-        Length of the pre-flight's dry run of the pacing (and of its clock-gap measurement), s; 0
-        skips the rate check (an unpaced robot is never checked).
-    force : bool
-        Run at a rate the pre-flight measured as impossible to keep (warned, not refused).
-    """
-
-    rt_priority: int | None = None
-    cpu: int | None = None
-    busy_wait: bool = False
-    spin_us: float = 300.0
-    phase: float = 0.5
-    soft_speed: float = 0.5
-    soft_gains: tuple[float, float] = (2000.0, 60.0)
-    soft_tau_max: float = 150.0
-    hold_time: float = 0.2
-    start_tolerance: int = 2
-    status: bool = False
-    stop_budget: float = 2.0
-    brake_time: float = 0.5
-    preflight: float = 0.25
-    force: bool = False
-
-    def __post_init__(self) -> None:
-        checks = {"spin_us": self.spin_us >= 0, "phase": 0.0 < self.phase < 1.0,
-                  "soft_speed": self.soft_speed > 0,
-                  "soft_tau_max": self.soft_tau_max > 0, "hold_time": self.hold_time >= 0,
-                  "stop_budget": self.stop_budget > 0, "brake_time": self.brake_time > 0,
-                  "preflight": self.preflight >= 0,
-                  "soft_gains": len(self.soft_gains) == 2 and all(g >= 0 for g in self.soft_gains)}
-        for name, ok in checks.items():
-            value = getattr(self, name)
-            finite = all(math.isfinite(v) for v in (value if isinstance(value, tuple) else (value,)))
-            if not (ok and finite):
-                raise HardwareError(f"RuntimeOptions.{name} = {value!r} is out of range")
-
-
-@dataclass
-class RuntimeResult:
-    """What a session did.
-
-    Attributes
-    ----------
-    outcome : str
-        ``"completed"``, ``"stopped"`` (the supervisor tripped), ``"interrupted"`` (Ctrl-C, SIGTERM)
-        or ``"failed"`` (the robot reported a fault, refused a command, did not answer, or this
-        process failed).
-    message : str
-        One line saying what happened: the first reflex latched (its words, period, time and value),
-        the stop's category, the robot's error code in words.
-    experiment : Run or None
-        The experiment's Run (to where it stopped, the stop included).
-    session : Run
-        Every period of the session, with its phase.
-    trip : dict or None
-        The supervisor's latched trip (:func:`pkmctl.supervisor.trip_report`).
-    timing : dict
-        The experiment's timing summary (:func:`pkmctl.runtime.timing.timing_summary`).
-    warnings : list of str
-        What was not granted (real-time privileges) and other things the user should know.
-    signal : int or None
-        The signal that interrupted the session (SIGINT, SIGTERM), if any.
-    """
-
-    outcome: str
-    message: str
-    experiment: object
-    session: object
-    trip: dict | None
-    timing: dict
-    warnings: list[str] = field(default_factory=list)
-    signal: int | None = None
 
 
 @dataclass
@@ -291,6 +188,7 @@ class Session:
         self.scenario, self.robot = scenario, robot
         self.options = options or RuntimeOptions()
         self._scheduling = None  # this process's scheduling before the run's privileges, to give back
+        self._work: _Work | None = None  # the loop's working arrays, once the loop starts
         self.prepared = prepare(scenario)
         self.n = self.prepared.n
         self.Ts = scenario.simulation.Ts
@@ -299,7 +197,7 @@ class Session:
         self._status = {"row": 0, "phase": "connect", "mode": 0}
         self.warnings: list[str] = []
         self.rate_check = None
-        self._failure: str | None = None
+        self.failure: str | None = None
         self._live, self._ring = live, None
         self._ring_array = ring_off()
 
@@ -629,7 +527,7 @@ class Session:
             outcome, message = stop.args[0]
             return outcome, message, self._row
         except Exception as err:  # this process failed with the drives enabled: category 0, then the log
-            self._failure = "".join(traceback.format_exception(err))
+            self.failure = "".join(traceback.format_exception(err))
             latch_external(self._work.sst, Trip.SOFTWARE_FAULT, self._phase_k, 0.0)
             what = f"{type(err).__name__}: {err}"
             return self._torque_off(logs, feedback, f"an error in the controller's process ({what})")
@@ -689,7 +587,7 @@ class Session:
         except HardwareError as err:
             if not halting:
                 latch_external(work.sst, Trip.SOFTWARE_FAULT, k, 0.0)
-                self._failure = f"the robot refused the command: {err}"
+                self.failure = f"the robot refused the command: {err}"
                 raise _Stop(self._torque_off(logs, feedback, f"the robot refused the command ({err})")[:2]) \
                     from None
         t3 = now_ns()
@@ -773,9 +671,9 @@ class Session:
         code = self.robot.fault_code
         return int(code) if code else None
 
-    def _supervisor_meta(self) -> dict | None:
+    def supervisor_meta(self) -> dict | None:
         """The supervisor's last state and the parameters of the phase it ended in (the stop's bound)."""
-        if not hasattr(self, "_work"):
+        if self._work is None:
             return None
         return {"state": self._work.sst.tolist(), "phase": PHASES[self._phase_now.kind],
                 "parameters": self._phase_now.supervisor[0].tolist()}
@@ -833,159 +731,17 @@ class Session:
         )
         if self._ring is not None:  # what the live stream got, and what a full ring dropped
             timing["telemetry"] = self._ring.counts()
-        trip = trip_report(self._work.sst, self.Ts) if hasattr(self, "_work") else None
-        logs = _split_torques(logs, self.n)
-        session = self._session_run(logs, timing, outcome, message, trip)
+        trip = trip_report(self._work.sst, self.Ts) if self._work is not None else None
+        logs = finite_torques(logs, self.n)
+        session = session_run(self, logs, timing, outcome, message, trip)
         try:
-            experiment = self._experiment_run(logs, exp, timing, outcome, trip) if exp.any() else None
+            experiment = experiment_run(self, logs, exp, timing, outcome, trip) if exp.any() else None
         except Exception as err:  # the session's log is kept whatever the experiment's Run makes of it
             self._warn(f"the experiment's Run could not be assembled ({type(err).__name__}: {err}); "
                                  "the session's log has every period")
             experiment = None
         return RuntimeResult(outcome, message, experiment, session, trip, timing, list(self.warnings),
                              self._signal)
-
-    def _experiment_run(self, logs, exp, timing, outcome, trip):
-        from pkmctl.run import Run, run_meta, task_positions
-
-        prep = self.prepared
-        k = int(exp.sum())
-        ref = prep.reference.head(k)
-        n = self.n
-        q_m = np.ascontiguousarray(logs["q_m"][exp])
-        X_m = task_positions(prep.robot, q_m)
-        signals = {
-            "t": ref.t[:k],
-            "X_d": ref.X,
-            "Xdot_d": ref.Xd,
-            "Xddot_d": ref.Xdd,
-            "q_d": ref.q,
-            "qdot_d": ref.qd,
-            "qddot_d": ref.qdd,
-            "q_m": q_m,
-            "qdot_hat": logs["qdot_hat"][exp],
-            "tau_cmd": logs["tau_all"][exp][:, :n],
-            "tau": logs["tau_all"][exp][:, n:],
-            "controller_state": logs["controller_state"][exp][:, : prep.controller.logged],
-            "observer_state": logs["observer_state"][exp][:, : prep.observer.logged],
-            "supervisor_mode": logs["supervisor_mode"][exp],
-            "X_measured": X_m,
-            "e_X_measured": ref.X - X_m,
-            "timing_lateness_s": logs["lateness"][exp],
-            "timing_compute_s": logs["compute"][exp],
-            "timing_io_s": logs["io"][exp],
-        }
-        if "x" in logs:  # a simulated robot: its truth, as a simulation has it
-            x = logs["x"][exp]
-            X_t = task_positions(prep.robot, np.ascontiguousarray(x[:, :n]))
-            signals.update(
-                {
-                    "x": x,
-                    "q": x[:, :n].copy(),
-                    "qdot": x[:, n : 2 * n].copy(),
-                    "X_true": X_t,
-                    "e_X_true": ref.X - X_t,
-                }
-            )
-        meta = run_meta(prep, ref)
-        meta.update(
-            {
-                "source": "robot",
-                "hardware": type(self.robot).__name__,
-                "outcome": outcome,
-                "timing": timing,
-                "hardware_statistics": self.robot.statistics(),
-                "safety": {"mode": "act", "trip": trip},
-            }
-        )
-        return Run(signals, meta)
-
-    def _session_run(self, logs, timing, outcome, message, trip):
-        from pkmctl.run import Run
-
-        signals = {k: np.asarray(v, dtype=float) for k, v in logs.items()}
-        signals["t"] = np.arange(signals["q_m"].shape[0]) * self.Ts
-        meta = {
-            "name": f"{self.scenario.name}_session",
-            "phases": list(PHASES),
-            "outcome": outcome,
-            "message": message,
-            "timing": timing,
-            "Ts": self.Ts,
-            "trip": trip,
-            "scenario": self.scenario.to_dict(),
-            "hardware": type(self.robot).__name__,
-            "hardware_statistics": _plain(self.robot.statistics()),
-            "command_delay": self.command_delay,
-            "preflight": self.rate_check.as_dict() if self.rate_check is not None else None,
-            "supervisor": self._supervisor_meta(),
-            "failure": self._failure,
-        }
-        return Run(signals, meta)
-
-def _plain(stats: dict) -> dict:
-    """Statistics as JSON-able data (numbers, strings, lists, dicts)."""
-    import json
-
-    return json.loads(json.dumps(stats, default=str))
-
-
-def _split_torques(logs: dict, n: int) -> dict:
-    """The logs with non-finite values kept as 0 and flagged (:func:`pkmctl.run.finite_signals`): the
-    command and the torque sent checked apart, then joined again as ``tau_all``."""
-    from pkmctl.run import finite_signals
-
-    tau = logs["tau_all"]
-    split = {**logs, "tau_cmd": tau[:, :n], "tau": tau[:, n:]}
-    del split["tau_all"]
-    clean = finite_signals(split)
-    clean["tau_all"] = np.hstack([clean.pop("tau_cmd"), clean.pop("tau")])
-    if "nonfinite" not in clean:
-        clean["nonfinite"] = np.zeros(tau.shape[0])
-    return clean
-
-
-def describe_trip(trip: dict, phase: str, robot_code: int | None = None, failure: str | None = None) -> str:
-    """The one line of a stop: the first reflex latched (its words, period, time and value), what the
-    stop became, the robot's error code in words.
-
-    Parameters
-    ----------
-    trip : dict
-        :func:`pkmctl.supervisor.trip_report`.
-    phase : str
-        The phase it happened in.
-    robot_code : int, optional
-        The robot's error code (0x603F), if it reported one.
-    failure : str, optional
-        What failed in the controller's process (for a ``software_fault``).
-    """
-    from pkmctl.hardware.cia402 import describe_error_code
-
-    joint = f", joint {trip['joint']}" if trip["joint"] else ""
-    reason = trip["reason"]
-    if reason == "operator":
-        head = "operator stop"
-    elif reason == "robot_fault":
-        head = f"the robot reported a fault ({describe_error_code(int(trip['value']) or robot_code)})"
-    elif reason == "software_fault":
-        head = failure or "an error in the controller's process"
-    elif reason == "non_finite":
-        head = f"{NON_FINITE_SIGNALS.get(int(trip['value']), 'a signal')} became non-finite{joint}"
-    else:
-        head = f"{trip['text']}{joint} (value {trip['value']:.4g}, limit {trip['limit']:.4g})"
-    text = f"{head} at period {trip['period']} of the {phase} (t = {trip['t']:.4f} s)"
-    off = trip.get("torque_off")
-    if off is not None and off["reason"] not in ("robot_fault", "software_fault"):
-        text += (f"; category 0 at period {off['period']}: {off['text']} (value {off['value']:.4g}, limit "
-                 f"{off['limit']:.4g}), the drives told to brake")
-    elif trip["category"] == 1:
-        text += "; controlled stop (category 1) to standstill, then torque off"
-    elif trip["category"] == 0:
-        text += "; torque off at once (category 0), the drives told to brake"
-    if robot_code and reason != "robot_fault":
-        text += f"; robot error {describe_error_code(robot_code)}"
-    return text
 
 
 def _state_logs(phase: _Phase, logs: dict) -> tuple[np.ndarray, np.ndarray]:
