@@ -96,7 +96,32 @@ def check_inputs(q_m, tau, Ts: float, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def prepare_experiment(q_m, tau, Ts: float, robot, offsets: bool, settings: FilterSettings | None,
-             low_speed: float, labels: dict | None = None) -> Experiment:
+                       low_speed: float, labels: dict | None = None) -> Experiment:
+    """One log's equations: the inputs checked, the filters chosen (or given), steps 2–4 applied and
+    the samples near rest marked.
+
+    Parameters
+    ----------
+    q_m, tau : array_like, shape (N, n)
+        Measured joint positions (rad) and applied torques (N·m).
+    Ts : float
+        Sampling period, s.
+    robot : Robot
+        Gives the regressor.
+    offsets : bool
+        Identify a torque offset per motor too.
+    settings : FilterSettings or None
+        The filters; None chooses them from the trajectory's bandwidth.
+    low_speed : float
+        Joint speed at or below which a sample is left out of its joint's equation, rad/s.
+    labels : dict, optional
+        The caller's names of the settings, for its messages.
+
+    Raises
+    ------
+    IdentificationError
+        Naming the input or the setting that cannot be used.
+    """
     q_m, tau = check_inputs(q_m, tau, Ts, robot.n_joints)
     check_settings(low_speed=low_speed, labels=labels)
     s = settings if settings is not None else filter_settings(q_m, Ts, labels=labels)
