@@ -103,17 +103,18 @@ class Evaluator:
 
     def residuals(self, us: list[np.ndarray]) -> list[np.ndarray]:
         """The weighted residual vectors at ``us``, in parallel chunks."""
-        todo = [u for u in us if np.asarray(u).tobytes() not in self._cache]
+        found = {np.asarray(u).tobytes(): self._cache.get(np.asarray(u).tobytes()) for u in us}
+        todo = list({k: u for u in us if found[(k := np.asarray(u).tobytes())] is None}.items())
         if todo:
             size = -(-len(todo) // self.chunks)
-            chunks = [[self.values(u) for u in todo[i : i + size]] for i in range(0, len(todo), size)]
+            chunks = [[self.values(u) for _, u in todo[i : i + size]] for i in range(0, len(todo), size)]
             flat = [r for part in self.ex.map(self.model, chunks) for r in part]
             self.count += len(todo)
             if len(self._cache) > 256:
                 self._cache.clear()
-            for u, r in zip(todo, flat, strict=True):
-                self._cache[np.asarray(u).tobytes()] = r
-        return [self._cache[np.asarray(u).tobytes()] for u in us]
+            for (k, _), r in zip(todo, flat, strict=True):
+                self._cache[k] = found[k] = r
+        return [found[np.asarray(u).tobytes()] for u in us]
 
     def one(self, u) -> np.ndarray:
         """The residual vector at ``u``."""

@@ -58,10 +58,11 @@ def tune(
 ) -> None:
     """Search gains with differential evolution; writes tuned.toml (only if better), tune.json, figures."""
     from pkmctl import tune as tuning
+    from pkmctl.calibrate.overlays import resolve_layers
     from pkmctl.output import staged_output
     from pkmctl.scenario import load_scenario_data
 
-    base, notes = load_scenario_data(scenario, set_ or [], with_ or [])
+    base, notes = load_scenario_data(scenario, set_ or [], resolve_layers(with_))
     print_notes(notes)
     params = [tuning.parse_param(p) for p in param]
     tuning.check_params(params, base)

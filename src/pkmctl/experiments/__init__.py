@@ -71,5 +71,8 @@ EXPERIMENTS = {
     "cartesian": Experiment(_M + "cartesian:reproduce", 13,
                             "Cartesian and dual-space control vs the joint DM: 20/40 G, highest G under "
                             "500 N·m, payloads 0–2 kg"),
+    "real-robot": Experiment(_M + "real_robot:reproduce", 3,
+                             "The calibrated Par2 (--with par2_real) against the real robot: Table 4 fitted, "
+                             "Table 6 held out"),
 }
 """Experiments by the name ``pkmctl reproduce`` accepts, in the report's order."""

@@ -1,0 +1,139 @@
+"""The calibration's other paths: ``--validate``, the accelerometer's residuals, the restart from the
+journal (in process and after a real Ctrl-C), a Dask cluster on loopback giving the local result."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.calibrate.conftest import robot_log
+
+ONE_CYCLE = ["trajectory.cycles=1"]
+COULOMB = ["plant.coulomb=[3.3]", "sensor.noise_counts=0.6"]
+"""A one-parameter truth: Coulomb friction 3.3 N·m on the rigid plant (the prior has none)."""
+
+
+@pytest.fixture(scope="module")
+def coulomb_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("coulomb") / "dm.npz"
+    robot_log(path, extra=ONE_CYCLE, truth=COULOMB, nominal=[])
+    return path
+
+
+def test_validate_predicts_a_log_the_fit_never_saw(coulomb_log, tmp_path):
+    """The validation log (PD at 15 G, not DM at 20 G) is predicted better after the fit than
+    before, and its figures are those of a run with the calibrated value."""
+    from pkmctl.calibrate.calibration import calibrate
+
+    other = tmp_path / "pd.npz"
+    robot_log(other, scenario="table4_pd", extra=[*ONE_CYCLE, "trajectory.peak_g=15"], truth=COULOMB,
+              nominal=[], seed=3)
+    cal = calibrate([coulomb_log], params=["plant.coulomb=0:20", "delay=0:2"], validate=other, points=8)
+    assert abs(cal.value[0] - 3.3) < 0.1 * 3.3
+    v = cal.validation
+    assert v["log"] == str(other)
+    for col in ("q_m.1", "q_m.2", "tau.1", "tau.2"):
+        assert v["after"][col]["nrmse"] < v["before"][col]["nrmse"], col
+    assert v["after"]["tau.1"]["vaf_percent"] > 90.0
+
+
+def test_the_accelerometer_is_fitted_and_determines_the_arm_bending(tmp_path):
+    """With the platform accelerometer logged, its residuals join the fit: the arms' bending
+    frequency (55 Hz; the log's scenario says 40 Hz) is recovered, and the accelerometer's fit is
+    reported beside the encoders' and the torques'."""
+    from pkmctl.calibrate.calibration import calibrate
+
+    acc = ["plant.bending_hz=55", "sensor.accelerometer=true", "sensor.noise_counts=0.6"]
+    path = tmp_path / "acc.npz"
+    robot_log(path, extra=ONE_CYCLE, truth=acc, nominal=["plant.bending_hz=40", "sensor.accelerometer=true"])
+    cal = calibrate([path], params=["plant.bending_hz=20:120"], points=8)
+    assert "y_aux" in cal.logs[0].signals
+    after = cal.figures["after"][str(path)]
+    assert {"y_aux.1", "y_aux.2"} <= set(after)
+    before = cal.figures["before"][str(path)]
+    assert after["y_aux.1"]["nrmse"] < before["y_aux.1"]["nrmse"]
+    assert abs(cal.value[0] - 55.0) < 0.05 * 55.0
+    lo, hi = cal.interval[0]
+    assert lo < cal.value[0] < hi
+
+
+def test_a_restart_reads_the_journal_and_gives_the_same_result(coulomb_log, tmp_path):
+    """A calibration whose journal lost its last candidates evaluates only those again, and ends
+    where the uninterrupted one did."""
+    from pkmctl.calibrate.calibration import calibrate
+
+    journal = tmp_path / "journal"
+    params = ["plant.coulomb=0:20"]
+    first = calibrate([coulomb_log], params=params, points=8, journal_dir=journal)
+    lines = (journal / "global.jsonl").read_text().splitlines()
+    assert len(lines) == first.fit.global_points and first.fit.resumed == 0
+    (journal / "global.jsonl").write_text("\n".join(lines[:5]) + "\n" + lines[5][:7])  # a torn line too
+    again = calibrate([coulomb_log], params=params, points=8, journal_dir=journal)
+    assert again.fit.resumed == 5
+    np.testing.assert_array_equal(again.value, first.value)
+    assert len((journal / "global.jsonl").read_text().splitlines()) >= first.fit.global_points
+
+
+@pytest.mark.slow
+def test_the_command_interrupted_by_ctrl_c_resumes_from_its_journal(coulomb_log, tmp_path):
+    """A real ``pkmctl calibrate`` process, interrupted once its journal holds candidates, then run
+    again: it reports them resumed and writes the result of an uninterrupted run."""
+    out = tmp_path / "cal"
+    args = [sys.executable, "-c", "from pkmctl.entry import main; main()", "calibrate", str(coulomb_log),
+            "--param", "plant.coulomb=0:20", "--points", "8", "--out"]
+    proc = subprocess.Popen([*args, str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "journal" / "global.jsonl"
+    end = time.time() + 600
+    while proc.poll() is None and time.time() < end and not (journal.exists() and journal.read_text()):
+        time.sleep(0.05)
+    interrupted = proc.poll() is None
+    if interrupted:
+        proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=300)
+    if not interrupted:
+        pytest.skip("the calibration finished before it could be interrupted")
+    assert not (out / "calibration.json").exists()
+    done = subprocess.run([*args, str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    record = json.loads((out / "calibration.json").read_text())
+    assert record["resumed_points"] >= 1
+    fresh = subprocess.run([*args, str(tmp_path / "fresh")], capture_output=True, text=True, timeout=600)
+    assert fresh.returncode == 0, fresh.stderr
+    other = json.loads((tmp_path / "fresh" / "calibration.json").read_text())
+    assert other["resumed_points"] == 0
+    assert [p["value"] for p in record["parameters"]] == [p["value"] for p in other["parameters"]]
+
+
+@pytest.mark.slow
+def test_a_dask_cluster_on_loopback_gives_the_local_result(coulomb_log):
+    """The same calibration on a Dask LocalCluster (one worker process, loopback, ``scheduler=``) as
+    in this process: the same estimate, bit for bit."""
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    from pkmctl.calibrate.calibration import calibrate
+
+    params = ["plant.coulomb=0:20"]
+    local = calibrate([coulomb_log], params=params, points=8)
+    env = {"DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address=None) as cluster:
+            remote = calibrate([coulomb_log], params=params, points=8, scheduler=cluster.scheduler_address)
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    np.testing.assert_array_equal(remote.value, local.value)
+    assert remote.fit.cost == local.fit.cost
