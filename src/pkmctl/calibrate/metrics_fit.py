@@ -16,7 +16,8 @@ used.
 
 How sharply each parameter is determined is read from **cost slices**: the cost along each
 parameter over its whole range, the others held at the optimum. The reported range is the connected
-set around the optimum where the cost rises by less than ``½·3.84`` (Δχ² of one parameter at 95 %,
+set around the optimum (on a grid of the whole range, finer within 0.05 of it in unit
+coordinates) where the cost rises by less than ``½·3.84`` (Δχ² of one parameter at 95 %,
 reading each tolerance as one standard deviation of its value): a slice is narrower than a full
 profile (the others are not re-optimised), so the range is a lower bound on the uncertainty. A
 range that reaches a bound says the metrics do not limit the parameter on that side; one that
@@ -42,6 +43,8 @@ DELTA_COST_95 = 0.5 * 3.84
 """Rise of ``½ Σ r²`` that bounds a parameter's slice range (Δχ² = 3.84: one parameter, 95 %)."""
 SLICE_POINTS = 41
 """Points of each cost slice over the parameter's range (plus the optimum)."""
+SLICE_NEAR = (0.05, 21)
+"""Half-width (unit coordinates) and points of the finer grid of each slice around the optimum."""
 
 
 @dataclass
@@ -329,12 +332,14 @@ def _slices(ev, params: list[Parameter], u: np.ndarray, report):
     """Each parameter's cost slice, its range and verdict (module docstring)."""
     from pkmctl.calibrate.fit import cost_of
 
+    half, n = SLICE_NEAR
     grid = np.linspace(0.0, 1.0, SLICE_POINTS)
     out, ranges, verdicts = [], np.zeros((len(params), 2)), []
     best = cost_of(ev.one(u))
     for i, p in enumerate(params):
         report("cost slices", i, len(params))
-        us = np.unique(np.append(grid, u[i]))
+        near = np.clip(u[i] + np.linspace(-half, half, n), 0.0, 1.0)
+        us = np.unique(np.concatenate([grid, near, [u[i]]]))
         cands = [np.where(np.arange(len(u)) == i, x, u) for x in us]
         costs = np.array([cost_of(r) for r in ev.residuals(cands)])
         values = np.array([p.from_unit(x) for x in us])

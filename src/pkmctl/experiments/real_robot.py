@@ -42,10 +42,14 @@ PLAUSIBLE = {
     "plant.f_n": (10.0, 60.0, "Hz"),
     "plant.zeta": (0.005, 0.2, ""),
     "plant.coulomb": (0.0, 15.0, "N·m"),
-    "plant.viscous_extra": (0.0, 8.0, "N·m·s/rad"),
+    "plant.viscous_extra": (0.0, 4.0, "N·m·s/rad"),
     "plant.current_loop_hz": (100.0, 3000.0, "Hz"),
     "delay": (1.0, 3.0, "periods"),
     "plant.torque_offset": (-25.0, 25.0, "N·m"),
+    "plant.torque_constant_error": (-0.1, 0.1, ""),
+    "plant.bending_hz": (15.0, 150.0, "Hz"),
+    "plant.bending_zeta": (0.002, 0.1, ""),
+    "plant.friction_smoothing": (0.0001, 0.1, "rad/s"),
 }
 """Physically plausible ranges on Par2 (TPM 050 motors with 21:1 gearboxes, EQN1325 encoders,
 carbon arms), joint side; reasons and sources in ``docs/calibration.md``."""
