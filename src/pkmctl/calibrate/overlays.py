@@ -29,12 +29,12 @@ def shipped(kind: str) -> list[str]:
 def _resolve(path: str | Path, kind: str, what: str) -> Path:
     text = str(path)
     p = Path(text)
+    if not p.is_file() and not p.suffix and len(p.parts) == 1 and text in shipped(kind):
+        return _folder(kind) / f"{text}.toml"  # a shipped name (even beside a folder of that name)
     if p.exists() or p.suffix or len(p.parts) > 1:
         if not p.exists():
             raise ScenarioError(f"{what} {p} does not exist")
         return p
-    if text in shipped(kind):
-        return _folder(kind) / f"{text}.toml"
     raise ScenarioError(f"{what} {text!r} is neither a file nor a shipped one ({', '.join(shipped(kind))})")
 
 
