@@ -184,7 +184,7 @@ def _figure(label: tuple, nominal, calibrated, path: Path) -> list[Path]:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(f"{label[0].capitalize()}, {label[1]}: task-space tracking error")
+    axes[0].set_title(f"Table {label[0][-1]}, {label[1]}: task-space tracking error, calibrated and nominal")
     return save_figure(fig, path)
 
 
