@@ -10,9 +10,10 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "pkmctl"
 
-DOCUMENTED = ("analysis", "clock", "columns", "control", "errors", "identify", "lti", "observers", "ranges",
-              "schema", "signals", "trajectory")
-"""The packages and modules held to the rule; the others are being brought to it, then join."""
+DOCUMENTED = ("__init__", "columns", "compile_cache", "compiler", "entry", "errors", "kernels", "ranges",
+              "registry", "sections", "signals", "simulation", "supervisor")
+"""The packages and modules held to the rule (the top-level name under ``src/pkmctl``); the others are
+being brought to it, then join."""
 
 _SECTION = re.compile(r"^(Parameters|Returns|Yields|Raises|Warns|Attributes|Notes|Examples|See Also|"
                       r"Other Parameters|References|Methods)\n-{3,}\n", re.M)
