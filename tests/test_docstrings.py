@@ -106,8 +106,10 @@ def test_every_public_callable_documents_its_parameters(name):
     assert not found, f"{name}: " + "; ".join(found)
 
 
+def _function(params: str) -> ast.Module:
+    return ast.parse('def f(a, b):\n    """Sum.\n\n    Parameters\n    ----------\n' + params + '    """\n')
+
+
 def test_the_rule_finds_a_parameter_left_out():
-    tree = ast.parse('def f(a, b):\n    """Sum.\n\n    Parameters\n    ----------\n    a : float\n        One.\n    """\n')
-    assert problems(tree) == ["f: Parameters leaves out b"]
-    tree = ast.parse('def f(a, b):\n    """Sum.\n\n    Parameters\n    ----------\n    a, b : float\n        Two.\n    """\n')
-    assert problems(tree) == []
+    assert problems(_function("    a : float\n        One.\n")) == ["f: Parameters leaves out b"]
+    assert problems(_function("    a, b : float\n        Two.\n")) == []
