@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -96,3 +97,19 @@ def test_a_deeply_nested_overlay_is_refused_in_one_line(tmp_path):
         path = tmp_path / f"deep{depth}.toml"
         path.write_text("x = " + "[" * depth + "]" * depth + "\n", encoding="utf-8")
         _one_line_refusal_or_scenario(path)
+
+
+def test_a_shipped_overlay_is_laid_by_name_in_every_command_s_loader(tmp_path, monkeypatch):
+    """``--with par2_real`` names the shipped calibrated Par2 wherever layers are read (run, sweep, rt,
+    tune: they all go through one loader); a file of that name in the working folder is not mistaken
+    for it only when it has a suffix."""
+    from pkmctl.scenario import load_scenario, shipped_files
+
+    assert "par2_real" in shipped_files("overlays")
+    monkeypatch.chdir(tmp_path)
+    calibrated = load_scenario("table4_dm", layers=["par2_real"])
+    assert calibrated.plant.model == "flexible" and calibrated.plant.delay_samples == 2
+    (tmp_path / "mine.toml").write_text("[plant]\ndelay_samples = 1\n")
+    assert load_scenario("table4_dm", layers=["par2_real", "mine.toml"]).plant.delay_samples == 1
+    with pytest.raises(PkmctlError, match="neither a file nor a shipped one"):
+        load_scenario("table4_dm", layers=["par2_unreal"])

@@ -55,7 +55,8 @@ __all__ = [
     "MAX_DEPTH", "MAX_FILE_BYTES", "ModelConfig", "NAME_PATTERN", "PlantConfig", "SECTION_CACHE",
     "Scenario", "SensorConfig", "SimulationConfig", "apply_overrides", "check_name", "layer_items",
     "load_scenario", "load_scenario_data", "numeric_kind", "parse_override", "parse_value",
-    "read_scenario_file", "reference_markdown", "resolve_scenario", "safe_name", "scenario_from_dict",
+    "read_scenario_file", "reference_markdown", "resolve_scenario", "resolve_shipped", "shipped_files",
+    "shipped_folder", "safe_name", "scenario_from_dict",
     "scenario_with", "section_class", "set_keys", "shipped_scenarios", "split_key", "unit_of"
 ]
 
@@ -526,14 +527,74 @@ def load_scenario_data(path: str | Path, overrides: list[str] | None = None,
     return data, notes + more
 
 
+def shipped_folder(kind: str) -> Path:
+    """Where pkmctl's shipped files of ``kind`` are (``"overlays"``, ``"metrics"``).
+
+    Parameters
+    ----------
+    kind : str
+        The folder under ``pkmctl/scenarios``.
+    """
+    return Path(str(resources.files("pkmctl") / "scenarios" / kind))
+
+
+def shipped_files(kind: str) -> list[str]:
+    """Names of the shipped files of ``kind`` (``"overlays"`` or ``"metrics"``).
+
+    Parameters
+    ----------
+    kind : str
+        The folder under ``pkmctl/scenarios``.
+    """
+    folder = shipped_folder(kind)
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+
+
+def resolve_shipped(path: str | Path, kind: str, what: str) -> Path:
+    """``path`` itself, or the shipped file of ``kind`` of that name: a name without a suffix that is not
+    a file (a shipped name wins over a folder of that name).
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, or a shipped file's name (``par2_real``).
+    kind : str
+        The folder under ``pkmctl/scenarios`` (``"overlays"``, ``"metrics"``).
+    what : str
+        What the file is, for the message (``"--with file"``).
+
+    Raises
+    ------
+    ScenarioError
+        If it is neither a file nor a shipped one.
+    """
+    text = str(path)
+    p = Path(text)
+    if not p.is_file() and not p.suffix and len(p.parts) == 1 and text in shipped_files(kind):
+        return shipped_folder(kind) / f"{text}.toml"
+    if p.exists() or p.suffix or len(p.parts) > 1:
+        if not p.exists():
+            raise ScenarioError(f"{what} {p} does not exist")
+        return p
+    raise ScenarioError(f"{what} {text!r} is neither a file nor a shipped one "
+                        f"({', '.join(shipped_files(kind))})")
+
+
 def layer_items(path: Path) -> list[tuple[str, object]]:
-    """The ``(section.key, value)`` pairs of a file of sections (a ``--with`` layer).
+    """The ``(section.key, value)`` pairs of a file of sections (a ``--with`` layer), given as a file or
+    as a shipped overlay's name (``par2_real``).
+
+    Parameters
+    ----------
+    path : Path
+        The layer.
 
     Raises
     ------
     ScenarioError
         If the file cannot be read, is not TOML, or holds something other than known sections.
     """
+    path = resolve_shipped(path, "overlays", "--with file")
     data = read_scenario_file(path)
     items = []
     for section, body in data.items():

@@ -8,34 +8,14 @@ A layer or metrics file given without a suffix that is not a file is looked up t
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
-from pkmctl.errors import ScenarioError
+from pkmctl.scenario import resolve_shipped, shipped_files, shipped_folder
 
 __all__ = ["overlay_record", "resolve_layer", "resolve_layers", "resolve_metrics", "shipped"]
 
 
-def _folder(kind: str) -> Path:
-    return Path(str(resources.files("pkmctl") / "scenarios" / kind))
-
-
-def shipped(kind: str) -> list[str]:
-    """Names of the shipped files of ``kind`` (``"overlays"`` or ``"metrics"``)."""
-    folder = _folder(kind)
-    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
-
-
-def _resolve(path: str | Path, kind: str, what: str) -> Path:
-    text = str(path)
-    p = Path(text)
-    if not p.is_file() and not p.suffix and len(p.parts) == 1 and text in shipped(kind):
-        return _folder(kind) / f"{text}.toml"  # a shipped name (even beside a folder of that name)
-    if p.exists() or p.suffix or len(p.parts) > 1:
-        if not p.exists():
-            raise ScenarioError(f"{what} {p} does not exist")
-        return p
-    raise ScenarioError(f"{what} {text!r} is neither a file nor a shipped one ({', '.join(shipped(kind))})")
+shipped = shipped_files
 
 
 def resolve_layer(path: str | Path) -> Path:
@@ -46,7 +26,7 @@ def resolve_layer(path: str | Path) -> Path:
     ScenarioError
         If it is neither.
     """
-    return _resolve(path, "overlays", "--with file")
+    return resolve_shipped(path, "overlays", "--with file")
 
 
 def resolve_layers(paths) -> list[Path]:
@@ -56,11 +36,11 @@ def resolve_layers(paths) -> list[Path]:
 
 def resolve_metrics(path: str | Path) -> Path:
     """A metrics file's path: ``path`` itself or the shipped metrics file of that name."""
-    return _resolve(path, "metrics", "metrics file")
+    return resolve_shipped(path, "metrics", "metrics file")
 
 
 def overlay_record(name: str) -> dict:
     """The ``calibration.json`` record shipped beside the overlay ``name``."""
     import json
 
-    return json.loads((_folder("overlays") / f"{name}.json").read_text(encoding="utf-8"))
+    return json.loads((shipped_folder("overlays") / f"{name}.json").read_text(encoding="utf-8"))
