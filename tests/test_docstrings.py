@@ -51,9 +51,17 @@ def _callables(tree: ast.Module):
                     yield f"{node.name}.{item.name}", item
 
 
+def _has_help(annotation) -> bool:
+    """An ``Annotated[..., typer.Option(help=...)]`` (or Argument) parameter: a command's option,
+    documented once, in the help its ``--help`` shows."""
+    return annotation is not None and any(
+        isinstance(node, ast.Call) and getattr(node.func, "attr", None) in ("Option", "Argument")
+        and any(k.arg == "help" for k in node.keywords) for node in ast.walk(annotation))
+
+
 def _arguments(fn: ast.FunctionDef) -> list[str]:
     a = fn.args
-    names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+    names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs if not _has_help(x.annotation)]
     names += [x.arg for x in (a.vararg, a.kwarg) if x is not None]
     decorators = {getattr(d, "id", getattr(d, "attr", None)) for d in fn.decorator_list}
     if "property" in decorators or "setter" in decorators:
@@ -108,6 +116,11 @@ def test_every_public_callable_documents_its_parameters(name):
 
 def _function(params: str) -> ast.Module:
     return ast.parse('def f(a, b):\n    """Sum.\n\n    Parameters\n    ----------\n' + params + '    """\n')
+
+
+def test_a_command_option_is_documented_by_its_help():
+    tree = ast.parse('def run(out: Annotated[str, typer.Option(help="Folder.")]):\n    """Run."""\n')
+    assert problems(tree) == []
 
 
 def test_the_rule_finds_a_parameter_left_out():
