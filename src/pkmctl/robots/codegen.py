@@ -103,6 +103,78 @@ def _rows(array: str, k: int) -> str:
     return ", ".join(f"{array}[k, {i}]" for i in range(k))
 
 
+_ARG_DOC = {
+    "p": ("ndarray", "The robot's packed parameter vector (entry 0: its code)."),
+    "X": ("ndarray, shape (m,)", "Platform position, m."),
+    "Xd": ("ndarray, shape (m,)", "Platform velocity ``Ẋ``, m/s."),
+    "Xdd": ("ndarray, shape (m,)", "Platform acceleration ``Ẍ``, m/s²."),
+    "q": ("ndarray, shape (n,)", "Joint angles, rad."),
+    "qd": ("ndarray, shape (n,)", "Joint rates ``q̇``, rad/s."),
+    "qdd": ("ndarray, shape (n,)", "Written: the joint accelerations ``q̈ = J⁻¹(Ẍ − J̇q̇)``, rad/s²."),
+    "J": ("ndarray, shape (m, n)", "Written: the Jacobian ``J`` with ``Ẋ = J q̇``, m/rad."),
+    "jdqd": ("ndarray, shape (m,)", "Written: ``J̇ q̇``, m/s²."),
+    "s": ("ndarray", "State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``."),
+    "so": ("int", "Offset of ``q`` in ``s``."),
+    "tau": ("ndarray", "Joint torques ``τ = tau[to:to+n]``, N·m."),
+    "to": ("int", "Offset of ``τ`` in ``tau``."),
+    "acc": ("ndarray", "Joint accelerations ``q̈ = acc[ao:ao+n]``, rad/s²."),
+    "ao": ("int", "Offset of ``q̈`` in ``acc``."),
+    "out": ("ndarray", "Written: the joint accelerations ``q̈`` (rad/s²) at ``out[oo:oo+n]``."),
+    "oo": ("int", "Offset of the result in ``out``."),
+    "i": ("int", "Joint index, ``0 ≤ i < n``."),
+}
+"""What each argument of a point kernel of the contract is: type and description, with units."""
+
+_BATCH_DOC = {
+    "X": ("ndarray, shape (N, m)", "Platform positions, one per row, m."),
+    "Xd": ("ndarray, shape (N, m)", "Platform velocities, m/s."),
+    "Xdd": ("ndarray, shape (N, m)", "Platform accelerations, m/s²."),
+    "Q": ("ndarray, shape (N, n)", "Joint angles, one configuration per row, rad."),
+    "Qd": ("ndarray, shape (N, n)", "Joint rates, rad/s."),
+    "Qdd": ("ndarray, shape (N, n)", "Written: the joint accelerations, rad/s²."),
+    "T": ("ndarray, shape (N, n)", "Joint torques, N·m."),
+    "J": ("ndarray, shape (N, m, n), or (N, n, m) if ``inverse``",
+          "Written: ``J`` (m/rad), or ``J⁻¹`` (rad/m), at each row."),
+    "inverse": ("bool", "Write ``J⁻¹`` instead of ``J``."),
+    "out": ("ndarray, shape (N, m)", "Written: ``J̇q̇`` at each row, m/s²."),
+    "cond": ("ndarray, shape (N,)", "Written: the 2-norm condition number of ``J`` at each row."),
+}
+"""The same for the batch kernels (one point per row); other arguments as in :data:`_ARG_DOC`."""
+
+_WRITTEN = {"X": "Written: the platform position ``DGM(q)``, m.", "q": "Written: the joint angles, rad.",
+            "Q": "Written: the joint angles, one configuration per row, rad.",
+            "qd": "Written: the joint rates ``q̇ = J⁻¹Ẋ``, rad/s.",
+            "Qd": "Written: the joint rates, rad/s."}
+_ROLE = {
+    ("igm", "q"): _WRITTEN["q"], ("igm_batch", "Q"): _WRITTEN["Q"], ("joint_reference", "q"): _WRITTEN["q"],
+    ("joint_reference", "qd"): _WRITTEN["qd"], ("joint_reference_batch", "Q"): _WRITTEN["Q"],
+    ("joint_reference_batch", "Qd"): _WRITTEN["Qd"], ("dgm", "X"): _WRITTEN["X"],
+    ("kinematics", "X"): _WRITTEN["X"], ("configuration", "X"): _WRITTEN["X"],
+    ("dgm_batch", "X"): "Written: the platform positions, one per row, m.",
+    ("inverse_dynamics", "out"): "Written: the joint torques ``τ`` (N·m) at ``out[oo:oo+n]``.",
+    ("task_kinematics", "out"): "Written: ``X`` (m), ``J`` row-major (m/rad) and ``J̇q̇`` (m/s²) at "
+                                "``out[oo:oo+2m+mn]``.",
+}
+"""Descriptions that depend on the kernel: the arguments it writes."""
+
+
+def _parameters(name: str, args: list[str]) -> str:
+    """The numpydoc Parameters section of the generated kernel ``name``, indented for its body.
+
+    Parameters
+    ----------
+    name : str
+        The kernel's name (a contract entry or a batch kernel).
+    args : list of str
+        Its argument names, in order.
+    """
+    lines = ["", "", "    Parameters", "    ----------"]
+    for arg in args:
+        kind, text = (_BATCH_DOC if name.endswith("_batch") and arg in _BATCH_DOC else _ARG_DOC)[arg]
+        lines += [f"    {arg} : {kind}", f"        {_ROLE.get((name, arg), text)}"]
+    return "\n".join(lines) + "\n    "
+
+
 def adapter_source(module, cls) -> str:
     """The source of ``robots/adapters/<robot>.py``: the kernel contract and the facade's batch
     kernels of one robot, from its point kernels.
@@ -135,7 +207,9 @@ def adapter_source(module, cls) -> str:
 
     def entry(signature: str, doc: str, body: list[str], decorator: str = '@njit(inline="always")') -> None:
         lines = [wrapped for b in body for wrapped in _wrapped("    " + b)]
-        out.extend(["", decorator, f"def {signature}:", f'    """{doc}"""', *lines, ""])
+        name, args = signature.rstrip(")").split("(")
+        section = _parameters(name, args.split(", "))
+        out.extend(["", decorator, f"def {signature}:", f'    """{doc}{section}"""', *lines, ""])
 
     entry("igm(p, X, q)", "IGM of ``X`` into ``q``; returns the status.",
           [f"{q}, st = igm_point(p, {x})", "return st"])
@@ -278,7 +352,8 @@ def model_source(robots) -> str:
         body = ["c = int(p[0])"]
         for s in short:
             body += [f"if c == {s}.CODE:", f"    return {s}.{name}({args})"]
-        out += ["", '@njit(inline="always")', f"def {name}({args}):", f'    """{doc}"""',
+        out += ["", '@njit(inline="always")', f"def {name}({args}):",
+                f'    """{doc}{_parameters(name, args.split(", "))}"""',
                 *("    " + b for b in body), f"    return {unknown}", ""]
     configs = ", ".join(config_class(module, cls).__name__ for module, cls in robots)
     out[out.index("UNKNOWN_ROBOT = 99"):out.index("UNKNOWN_ROBOT = 99")] = [
@@ -287,13 +362,16 @@ def model_source(robots) -> str:
     out += ["", "@kernel", "def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):",
             '    """Joint references of every row (``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``, ``q̈ = J⁻¹(Ẍ − J̇q̇)``)',
             '    and',
-            '    cond(J) into ``cond``; returns the row statuses."""',
+            '    cond(J) into ``cond``; returns the row statuses.'
+            + _parameters("joint_reference_batch", ["p", "X", "Xd", "Xdd", "Q", "Qd", "Qdd", "cond"])
+            + '"""',
             "    status = np.zeros(X.shape[0], dtype=np.int64)", "    for k in range(X.shape[0]):",
             "        status[k], cond[k] = joint_reference(p, X[k], Xd[k], Xdd[k], Q[k], Qd[k], Qdd[k])",
             "    return status", "", "", "@kernel", "def dgm_batch(p, Q, X):",
             '    """DGM of every row of ``Q`` into ``X``; returns the row statuses (the robot\'s own batch,',
             '    chosen',
-            '    once: a choice per row costs a third of the DGM)."""', "    c = int(p[0])"]
+            '    once: a choice per row costs a third of the DGM).'
+            + _parameters("dgm_batch", ["p", "Q", "X"]) + '"""', "    c = int(p[0])"]
     for s in short:
         out += [f"    if c == {s}.CODE:", f"        return {s}.dgm_batch(p, Q, X)"]
     out += ["    return np.full(Q.shape[0], UNKNOWN_ROBOT, dtype=np.int64)"]

@@ -45,7 +45,17 @@ directly."""
 
 @njit(inline="always")
 def igm(p, X, q):
-    """Inverse geometric model of ``X`` into ``q``; returns the status."""
+    """Inverse geometric model of ``X`` into ``q``; returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    X : ndarray, shape (m,)
+        Platform position, m.
+    q : ndarray, shape (n,)
+        Written: the joint angles, rad.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.igm(p, X, q)
@@ -58,7 +68,17 @@ def igm(p, X, q):
 
 @njit(inline="always")
 def dgm(p, q, X):
-    """Direct geometric model of ``q`` into ``X``; returns the status."""
+    """Direct geometric model of ``q`` into ``X``; returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    X : ndarray, shape (m,)
+        Written: the platform position ``DGM(q)``, m.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.dgm(p, q, X)
@@ -71,7 +91,23 @@ def dgm(p, q, X):
 
 @njit(inline="always")
 def kinematics(p, q, qd, X, J, jdqd):
-    """``X = DGM(q)``, ``J`` (m, n) and ``J̇q̇`` at ``(q, q̇)``; returns the status."""
+    """``X = DGM(q)``, ``J`` (m, n) and ``J̇q̇`` at ``(q, q̇)``; returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    qd : ndarray, shape (n,)
+        Joint rates ``q̇``, rad/s.
+    X : ndarray, shape (m,)
+        Written: the platform position ``DGM(q)``, m.
+    J : ndarray, shape (m, n)
+        Written: the Jacobian ``J`` with ``Ẋ = J q̇``, m/rad.
+    jdqd : ndarray, shape (m,)
+        Written: ``J̇ q̇``, m/s².
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.kinematics(p, q, qd, X, J, jdqd)
@@ -86,7 +122,25 @@ def kinematics(p, q, qd, X, J, jdqd):
 def forward_dynamics(p, s, so, tau, to, out, oo):
     """Full rigid model: ``q̈`` (rad/s²) into ``out[oo:oo+n]`` from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]``
     and the joint torques ``τ = tau[to:to+n]`` (N·m); returns the status. Offsets, not views: no
-    array is created in a caller's per-period path."""
+    array is created in a caller's per-period path.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    tau : ndarray
+        Joint torques ``τ = tau[to:to+n]``, N·m.
+    to : int
+        Offset of ``τ`` in ``tau``.
+    out : ndarray
+        Written: the joint accelerations ``q̈`` (rad/s²) at ``out[oo:oo+n]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.forward_dynamics(p, s, so, tau, to, out, oo)
@@ -100,7 +154,25 @@ def forward_dynamics(p, s, so, tau, to, out, oo):
 @njit(inline="always")
 def inverse_dynamics(p, s, so, acc, ao, out, oo):
     """Full rigid model solved for the torque: ``τ = M(q) q̈ + h(q, q̇)`` (N·m) into ``out[oo:oo+n]``
-    from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` and ``q̈ = acc[ao:ao+n]`` (rad/s²); returns the status."""
+    from ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` and ``q̈ = acc[ao:ao+n]`` (rad/s²); returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    acc : ndarray
+        Joint accelerations ``q̈ = acc[ao:ao+n]``, rad/s².
+    ao : int
+        Offset of ``q̈`` in ``acc``.
+    out : ndarray
+        Written: the joint torques ``τ`` (N·m) at ``out[oo:oo+n]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.inverse_dynamics(p, s, so, acc, ao, out, oo)
@@ -115,7 +187,21 @@ def inverse_dynamics(p, s, so, acc, ao, out, oo):
 def task_kinematics(p, s, so, out, oo):
     """:func:`kinematics` written flat: ``X`` (m), ``J`` row-major (m·n) and ``J̇q̇`` (m) at
     ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` into ``out[oo:oo+2m+mn]``; returns the status. For a
-    caller's per-period working memory, which is one 1-D array."""
+    caller's per-period working memory, which is one 1-D array.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    out : ndarray
+        Written: ``X`` (m), ``J`` row-major (m/rad) and ``J̇q̇`` (m/s²) at ``out[oo:oo+2m+mn]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.task_kinematics(p, s, so, out, oo)
@@ -130,7 +216,25 @@ def task_kinematics(p, s, so, out, oo):
 def simplified_dynamics(p, s, so, tau, to, out, oo):
     """The paper's simplified model (12)–(13): ``q̈`` (rad/s²) into ``out[oo:oo+n]`` from
     ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` and the joint torques ``τ = tau[to:to+n]`` (N·m); returns
-    the status."""
+    the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    tau : ndarray
+        Joint torques ``τ = tau[to:to+n]``, N·m.
+    to : int
+        Offset of ``τ`` in ``tau``.
+    out : ndarray
+        Written: the joint accelerations ``q̈`` (rad/s²) at ``out[oo:oo+n]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.simplified_dynamics(p, s, so, tau, to, out, oo)
@@ -143,7 +247,15 @@ def simplified_dynamics(p, s, so, tau, to, out, oo):
 
 @njit(inline="always")
 def configuration_status(p, q):
-    """0 inside the working and assembly modes away from singularities, else a status code."""
+    """0 inside the working and assembly modes away from singularities, else a status code.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.configuration_status(p, q)
@@ -157,7 +269,17 @@ def configuration_status(p, q):
 @njit(inline="always")
 def arm_gravity(p, q, i):
     """Gravity column of the simplified regressor for joint ``i`` (per unit ``M_g``), m; NaN for an
-    unknown robot."""
+    unknown robot.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    i : int
+        Joint index, ``0 ≤ i < n``.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.arm_gravity(p, q, i)
@@ -170,7 +292,15 @@ def arm_gravity(p, q, i):
 
 @njit(inline="always")
 def condition_number(p, q):
-    """``(status, cond(J))`` at ``q``: the 2-norm condition number of the Jacobian."""
+    """``(status, cond(J))`` at ``q``: the 2-norm condition number of the Jacobian.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.condition_number(p, q)
@@ -184,7 +314,17 @@ def condition_number(p, q):
 @njit(inline="always")
 def configuration(p, q, X):
     """``(status, cond(J))`` at ``q``, and ``X = DGM(q)`` into ``X``: the configuration checks of
-    :func:`configuration_status`, :func:`condition_number` and :func:`dgm` in one evaluation."""
+    :func:`configuration_status`, :func:`condition_number` and :func:`dgm` in one evaluation.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    X : ndarray, shape (m,)
+        Written: the platform position ``DGM(q)``, m.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.configuration(p, q, X)
@@ -197,7 +337,25 @@ def configuration(p, q, X):
 
 @njit(inline="always")
 def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
-    """Joint reference of one Cartesian sample; returns ``(status, cond(J))``."""
+    """Joint reference of one Cartesian sample; returns ``(status, cond(J))``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    X : ndarray, shape (m,)
+        Platform position, m.
+    Xd : ndarray, shape (m,)
+        Platform velocity ``Ẋ``, m/s.
+    Xdd : ndarray, shape (m,)
+        Platform acceleration ``Ẍ``, m/s².
+    q : ndarray, shape (n,)
+        Written: the joint angles, rad.
+    qd : ndarray, shape (n,)
+        Written: the joint rates ``q̇ = J⁻¹Ẋ``, rad/s.
+    qdd : ndarray, shape (n,)
+        Written: the joint accelerations ``q̈ = J⁻¹(Ẍ − J̇q̇)``, rad/s².
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.joint_reference(p, X, Xd, Xdd, q, qd, qdd)
@@ -212,7 +370,27 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
 def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):
     """Joint references of every row (``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``, ``q̈ = J⁻¹(Ẍ − J̇q̇)``)
     and
-    cond(J) into ``cond``; returns the row statuses."""
+    cond(J) into ``cond``; returns the row statuses.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    X : ndarray, shape (N, m)
+        Platform positions, one per row, m.
+    Xd : ndarray, shape (N, m)
+        Platform velocities, m/s.
+    Xdd : ndarray, shape (N, m)
+        Platform accelerations, m/s².
+    Q : ndarray, shape (N, n)
+        Written: the joint angles, one configuration per row, rad.
+    Qd : ndarray, shape (N, n)
+        Written: the joint rates, rad/s.
+    Qdd : ndarray, shape (N, n)
+        Written: the joint accelerations, rad/s².
+    cond : ndarray, shape (N,)
+        Written: the 2-norm condition number of ``J`` at each row.
+    """
     status = np.zeros(X.shape[0], dtype=np.int64)
     for k in range(X.shape[0]):
         status[k], cond[k] = joint_reference(p, X[k], Xd[k], Xdd[k], Q[k], Qd[k], Qdd[k])
@@ -223,7 +401,17 @@ def joint_reference_batch(p, X, Xd, Xdd, Q, Qd, Qdd, cond):
 def dgm_batch(p, Q, X):
     """DGM of every row of ``Q`` into ``X``; returns the row statuses (the robot's own batch,
     chosen
-    once: a choice per row costs a third of the DGM)."""
+    once: a choice per row costs a third of the DGM).
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    Q : ndarray, shape (N, n)
+        Joint angles, one configuration per row, rad.
+    X : ndarray, shape (N, m)
+        Written: the platform positions, one per row, m.
+    """
     c = int(p[0])
     if c == par2.CODE:
         return par2.dgm_batch(p, Q, X)

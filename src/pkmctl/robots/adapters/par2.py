@@ -49,14 +49,34 @@ __all__ = [
 
 @njit(inline="always")
 def igm(p, X, q):
-    """IGM of ``X`` into ``q``; returns the status."""
+    """IGM of ``X`` into ``q``; returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    X : ndarray, shape (m,)
+        Platform position, m.
+    q : ndarray, shape (n,)
+        Written: the joint angles, rad.
+    """
     q[0], q[1], st = igm_point(p, X[0], X[1])
     return st
 
 
 @njit(inline="always")
 def dgm(p, q, X):
-    """DGM of ``q`` into ``X``; returns the status."""
+    """DGM of ``q`` into ``X``; returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    X : ndarray, shape (m,)
+        Written: the platform position ``DGM(q)``, m.
+    """
     X[0], X[1], st = dgm_point(p, q[0], q[1])
     return st
 
@@ -64,7 +84,23 @@ def dgm(p, q, X):
 @njit(inline="always")
 def kinematics(p, q, qd, X, J, jdqd):
     """``X = DGM(q)``, ``J`` (m, n) and ``J̇q̇`` at ``(q, q̇)``;
-    returns the status."""
+    returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    qd : ndarray, shape (n,)
+        Joint rates ``q̇``, rad/s.
+    X : ndarray, shape (m,)
+        Written: the platform position ``DGM(q)``, m.
+    J : ndarray, shape (m, n)
+        Written: the Jacobian ``J`` with ``Ẋ = J q̇``, m/rad.
+    jdqd : ndarray, shape (m,)
+        Written: ``J̇ q̇``, m/s².
+    """
     r = kinematics_point(p, q[0], q[1], qd[0], qd[1])
     X[0], X[1] = r[0], r[1]
     J[0, 0] = r[2]
@@ -79,7 +115,25 @@ def kinematics(p, q, qd, X, J, jdqd):
 @njit(inline="always")
 def forward_dynamics(p, s, so, tau, to, out, oo):
     """Full model: ``q̈`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``,
-    ``q̇ = s[so+n:so+2n]`` and ``τ = tau[to:to+n]``; returns the status (offsets, not views)."""
+    ``q̇ = s[so+n:so+2n]`` and ``τ = tau[to:to+n]``; returns the status (offsets, not views).
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    tau : ndarray
+        Joint torques ``τ = tau[to:to+n]``, N·m.
+    to : int
+        Offset of ``τ`` in ``tau``.
+    out : ndarray
+        Written: the joint accelerations ``q̈`` (rad/s²) at ``out[oo:oo+n]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     out[oo], out[oo + 1], st = forward_dynamics_point(
         p, s[so], s[so + 1], s[so + 2], s[so + 3],
         tau[to], tau[to + 1])
@@ -89,7 +143,25 @@ def forward_dynamics(p, s, so, tau, to, out, oo):
 @njit(inline="always")
 def simplified_dynamics(p, s, so, tau, to, out, oo):
     """Simplified model: ``q̈`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``,
-    ``q̇ = s[so+n:so+2n]`` and ``τ = tau[to:to+n]``; returns the status (offsets, not views)."""
+    ``q̇ = s[so+n:so+2n]`` and ``τ = tau[to:to+n]``; returns the status (offsets, not views).
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    tau : ndarray
+        Joint torques ``τ = tau[to:to+n]``, N·m.
+    to : int
+        Offset of ``τ`` in ``tau``.
+    out : ndarray
+        Written: the joint accelerations ``q̈`` (rad/s²) at ``out[oo:oo+n]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     out[oo], out[oo + 1], st = simplified_dynamics_point(
         p, s[so], s[so + 1], s[so + 2], s[so + 3],
         tau[to], tau[to + 1])
@@ -99,7 +171,25 @@ def simplified_dynamics(p, s, so, tau, to, out, oo):
 @njit(inline="always")
 def inverse_dynamics(p, s, so, acc, ao, out, oo):
     """Full model solved for the torque: ``τ`` into ``out[oo:oo+n]`` from ``q = s[so:so+n]``,
-    ``q̇ = s[so+n:so+2n]`` and ``q̈ = acc[ao:ao+n]``; returns the status (offsets, not views)."""
+    ``q̇ = s[so+n:so+2n]`` and ``q̈ = acc[ao:ao+n]``; returns the status (offsets, not views).
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    acc : ndarray
+        Joint accelerations ``q̈ = acc[ao:ao+n]``, rad/s².
+    ao : int
+        Offset of ``q̈`` in ``acc``.
+    out : ndarray
+        Written: the joint torques ``τ`` (N·m) at ``out[oo:oo+n]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     out[oo], out[oo + 1], st = inverse_dynamics_point(
         p, s[so], s[so + 1], s[so + 2], s[so + 3],
         acc[ao], acc[ao + 1])
@@ -109,14 +199,36 @@ def inverse_dynamics(p, s, so, acc, ao, out, oo):
 @njit(inline="always")
 def configuration_status(p, q):
     """0 inside the working and assembly modes away from singularities,
-    else a status code."""
+    else a status code.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    q : ndarray, shape (n,)
+        Joint angles, rad.
+    """
     return configuration_status_point(p, q[0], q[1])
 
 
 @njit(inline="always")
 def task_kinematics(p, s, so, out, oo):
     """``X`` (m), ``J`` row-major (m·n) and ``J̇q̇`` (m) at ``q = s[so:so+n]``, ``q̇ = s[so+n:so+2n]`` into
-    ``out[oo:oo+2m+mn]``, flat (no 2-D array in a caller's period); returns the status."""
+    ``out[oo:oo+2m+mn]``, flat (no 2-D array in a caller's period); returns the status.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    s : ndarray
+        State vector: ``q`` (rad) at ``s[so:so+n]``, ``q̇`` (rad/s) at ``s[so+n:so+2n]``.
+    so : int
+        Offset of ``q`` in ``s``.
+    out : ndarray
+        Written: ``X`` (m), ``J`` row-major (m/rad) and ``J̇q̇`` (m/s²) at ``out[oo:oo+2m+mn]``.
+    oo : int
+        Offset of the result in ``out``.
+    """
     r = kinematics_point(p, s[so], s[so + 1], s[so + 2], s[so + 3])
     out[oo] = r[0]
     out[oo + 1] = r[1]
@@ -131,7 +243,17 @@ def task_kinematics(p, s, so, out, oo):
 
 @kernel
 def igm_batch(p, X, Q):
-    """IGM of every row of ``X`` into ``Q``; returns the row statuses."""
+    """IGM of every row of ``X`` into ``Q``; returns the row statuses.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    X : ndarray, shape (N, m)
+        Platform positions, one per row, m.
+    Q : ndarray, shape (N, n)
+        Written: the joint angles, one configuration per row, rad.
+    """
     status = np.zeros(X.shape[0], dtype=np.int64)
     for k in range(X.shape[0]):
         Q[k, 0], Q[k, 1], status[k] = igm_point(p, X[k, 0], X[k, 1])
@@ -140,7 +262,17 @@ def igm_batch(p, X, Q):
 
 @kernel
 def dgm_batch(p, Q, X):
-    """DGM of every row of ``Q`` into ``X``; returns the row statuses."""
+    """DGM of every row of ``Q`` into ``X``; returns the row statuses.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    Q : ndarray, shape (N, n)
+        Joint angles, one configuration per row, rad.
+    X : ndarray, shape (N, m)
+        Written: the platform positions, one per row, m.
+    """
     status = np.zeros(Q.shape[0], dtype=np.int64)
     for k in range(Q.shape[0]):
         X[k, 0], X[k, 1], status[k] = dgm_point(p, Q[k, 0], Q[k, 1])
@@ -150,7 +282,19 @@ def dgm_batch(p, Q, X):
 @kernel
 def jacobian_batch(p, Q, J, inverse):
     """``J`` (or ``J⁻¹`` if ``inverse``) at every row of ``Q``
-    into ``J``; returns the row statuses."""
+    into ``J``; returns the row statuses.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    Q : ndarray, shape (N, n)
+        Joint angles, one configuration per row, rad.
+    J : ndarray, shape (N, m, n), or (N, n, m) if ``inverse``
+        Written: ``J`` (m/rad), or ``J⁻¹`` (rad/m), at each row.
+    inverse : bool
+        Write ``J⁻¹`` instead of ``J``.
+    """
     status = np.zeros(Q.shape[0], dtype=np.int64)
     for k in range(Q.shape[0]):
         if inverse:
@@ -173,7 +317,19 @@ def jacobian_batch(p, Q, J, inverse):
 @kernel
 def jdot_qdot_batch(p, Q, Qd, out):
     """``J̇q̇`` at every row of ``Q, Qd`` into ``out``; returns
-    the row statuses."""
+    the row statuses.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    Q : ndarray, shape (N, n)
+        Joint angles, one configuration per row, rad.
+    Qd : ndarray, shape (N, n)
+        Joint rates, rad/s.
+    out : ndarray, shape (N, m)
+        Written: ``J̇q̇`` at each row, m/s².
+    """
     status = np.zeros(Q.shape[0], dtype=np.int64)
     for k in range(Q.shape[0]):
         r = kinematics_point(p, Q[k, 0], Q[k, 1], Qd[k, 0], Qd[k, 1])
@@ -184,7 +340,21 @@ def jdot_qdot_batch(p, Q, Qd, out):
 @kernel
 def forward_dynamics_batch(p, Q, Qd, T, Qdd):
     """Full-model ``q̈`` at every row of ``Q, Qd`` under
-    the torques ``T`` into ``Qdd``; returns the row statuses."""
+    the torques ``T`` into ``Qdd``; returns the row statuses.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    Q : ndarray, shape (N, n)
+        Joint angles, one configuration per row, rad.
+    Qd : ndarray, shape (N, n)
+        Joint rates, rad/s.
+    T : ndarray, shape (N, n)
+        Joint torques, N·m.
+    Qdd : ndarray, shape (N, n)
+        Written: the joint accelerations, rad/s².
+    """
     status = np.zeros(Q.shape[0], dtype=np.int64)
     for k in range(Q.shape[0]):
         Qdd[k, 0], Qdd[k, 1], status[k] = forward_dynamics_point(
@@ -194,7 +364,15 @@ def forward_dynamics_batch(p, Q, Qd, T, Qdd):
 
 @kernel
 def configuration_status_batch(p, Q):
-    """:func:`configuration_status` of every row of ``Q``."""
+    """:func:`configuration_status` of every row of ``Q``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector (entry 0: its code).
+    Q : ndarray, shape (N, n)
+        Joint angles, one configuration per row, rad.
+    """
     status = np.zeros(Q.shape[0], dtype=np.int64)
     for k in range(Q.shape[0]):
         status[k] = configuration_status_point(p, Q[k, 0], Q[k, 1])
