@@ -83,19 +83,44 @@ def _finite_number(value) -> bool:
 
 
 def check_positive(name: str, value: float) -> None:
-    """Raise ``ValueError`` unless ``value`` is a positive finite number."""
+    """Raise ``ValueError`` unless ``value`` is a positive finite number.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : float
+        The value checked.
+    """
     if not (_finite_number(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
 
 def check_non_negative(name: str, value: float) -> None:
-    """Raise ``ValueError`` unless ``value`` is a non-negative finite number."""
+    """Raise ``ValueError`` unless ``value`` is a non-negative finite number.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : float
+        The value checked.
+    """
     if not (_finite_number(value) and value >= 0):
         raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
 
 
 def as_points(a, name: str, width: int) -> tuple[np.ndarray, bool]:
     """``a`` as a C-contiguous ``(N, width)`` float array and whether it was a single point.
+
+    Parameters
+    ----------
+    a : array_like, shape (width,) or (N, width)
+        One point or one point per row.
+    name : str
+        The argument's name, for the message.
+    width : int
+        The number of coordinates of a point.
 
     Raises
     ------
@@ -148,49 +173,137 @@ class Robot(Protocol):
         """Parameters as the float64 vector the compiled kernels read (entry 0: :attr:`code`)."""
 
     def with_payload(self, payload: float) -> Robot:
-        """A copy with ``payload`` kg added to the platform."""
+        """A copy with ``payload`` kg added to the platform.
+
+        Parameters
+        ----------
+        payload : float
+            Mass added to the platform, kg.
+        """
 
     def with_dynamics(self, **changes) -> Robot:
-        """A copy with dynamic parameters replaced (e.g. ``I_mot=0, f_v=0`` for the arm side)."""
+        """A copy with dynamic parameters replaced (e.g. ``I_mot=0, f_v=0`` for the arm side).
+
+        Parameters
+        ----------
+        **changes : float
+            Dynamic parameters by field name, in the field's unit (kg, kg·m², N·m·s/rad, m/s²).
+        """
 
     def igm(self, X) -> np.ndarray:
-        """Joint angles (rad) of platform position(s) ``X`` (m), shape (m,) or (N, m)."""
+        """Joint angles (rad) of platform position(s) ``X`` (m), shape (m,) or (N, m).
+
+        Parameters
+        ----------
+        X : array_like, shape (m,) or (N, m)
+            Platform position(s), m.
+        """
 
     def dgm(self, q) -> np.ndarray:
-        """Platform position(s) (m) of joint angles ``q`` (rad), shape (n,) or (N, n)."""
+        """Platform position(s) (m) of joint angles ``q`` (rad), shape (n,) or (N, n).
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (N, n)
+            Joint angles, rad.
+        """
 
     def jacobian(self, q) -> np.ndarray:
-        """``J`` with ``Ẋ = J q̇``, m/rad, shape (m, n) or (N, m, n)."""
+        """``J`` with ``Ẋ = J q̇``, m/rad, shape (m, n) or (N, m, n).
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (N, n)
+            Joint angles, rad.
+        """
 
     def jacobian_inverse(self, q) -> np.ndarray:
-        """``J⁻¹`` (square robots), rad/m."""
+        """``J⁻¹`` (square robots), rad/m.
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (N, n)
+            Joint angles, rad.
+        """
 
     def jdot_qdot(self, q, qdot) -> np.ndarray:
-        """``J̇ q̇``, m/s², for joint rates ``qdot`` rad/s."""
+        """``J̇ q̇``, m/s², for joint rates ``qdot`` rad/s.
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (N, n)
+            Joint angles, rad.
+        qdot : array_like, shape (n,) or (N, n)
+            Joint rates, rad/s.
+        """
 
     def inertia(self, q) -> np.ndarray:
-        """Joint-space inertia of the full model, kg·m², shape (n, n) or (N, n, n)."""
+        """Joint-space inertia of the full model, kg·m², shape (n, n) or (N, n, n).
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (N, n)
+            Joint angles, rad.
+        """
 
     def forward_dynamics(self, q, qdot, tau) -> np.ndarray:
-        """Joint accelerations (rad/s²) of the full model under joint torques ``tau`` N·m."""
+        """Joint accelerations (rad/s²) of the full model under joint torques ``tau`` N·m.
+
+        Parameters
+        ----------
+        q, qdot : array_like, shape (n,) or (N, n)
+            Joint angles (rad) and rates (rad/s).
+        tau : array_like, shape (n,) or (N, n)
+            Joint torques, N·m.
+        """
 
     def inverse_dynamics(self, q, qdot, qddot) -> np.ndarray:
-        """Joint torques (N·m) of the full model, rows (N, n)."""
+        """Joint torques (N·m) of the full model, rows (N, n).
+
+        Parameters
+        ----------
+        q, qdot, qddot : array_like, shape (n,) or (N, n)
+            Joint angles (rad), rates (rad/s) and accelerations (rad/s²).
+        """
 
     def energy(self, q, qdot) -> float:
-        """Kinetic plus potential energy, J (z down)."""
+        """Kinetic plus potential energy, J (z down).
+
+        Parameters
+        ----------
+        q, qdot : array_like, shape (n,)
+            Joint angles (rad) and rates (rad/s).
+        """
 
     def condition_number(self, q) -> np.ndarray:
-        """2-norm condition number of ``J`` (scalar or (N,))."""
+        """2-norm condition number of ``J`` (scalar or (N,)).
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (N, n)
+            Joint angles, rad.
+        """
 
     def status_text(self, code: int) -> str:
-        """What a status code means, as the end of a sentence naming the point."""
+        """What a status code means, as the end of a sentence naming the point.
+
+        Parameters
+        ----------
+        code : int
+            A status code of the robot's kernels (not :data:`OK`).
+        """
 
     def nominal_parameters(self) -> np.ndarray:
         """The simplified model's parameters ``a = [I_a (n entries), f_v, M_g]`` (the DM's (16))."""
 
     def regressor(self, q, qdot, qddot) -> np.ndarray:
-        """Identification regressor of the full model, shape (N, n, p): ``τ = W(q, q̇, q̈) θ``."""
+        """Identification regressor of the full model, shape (N, n, p): ``τ = W(q, q̇, q̈) θ``.
+
+        Parameters
+        ----------
+        q, qdot, qddot : array_like, shape (n,) or (N, n)
+            Joint angles (rad), rates (rad/s) and accelerations (rad/s²).
+        """
 
     def regressor_names(self) -> tuple[str, ...]:
         """Names of the ``p`` base parameters the regressor multiplies."""
@@ -199,12 +312,24 @@ class Robot(Protocol):
         """The true values of the regressor's parameters, in :meth:`regressor_names` order."""
 
     def sketch(self, q) -> list[np.ndarray]:
-        """Polylines (each (k, m), m) drawing the robot at ``q``: arms, forearms, platform."""
+        """Polylines (each (k, m), m) drawing the robot at ``q``: arms, forearms, platform.
+
+        Parameters
+        ----------
+        q : array_like, shape (n,)
+            Joint angles, rad.
+        """
 
 
 def grouped_base_parameters(robot) -> dict:
     """The robot's :meth:`Robot.base_parameters` by name, per-joint ones as lists:
-    ``{"I_a": [0.209, 0.209], "f_v": [0.8, 0.8], "M_g": 4.71, "M_tot": 0.64}``."""
+    ``{"I_a": [0.209, 0.209], "f_v": [0.8, 0.8], "M_g": 4.71, "M_tot": 0.64}``.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot whose base parameters are grouped.
+    """
     out: dict = {}
     for name, value in zip(robot.regressor_names(), robot.base_parameters(), strict=True):
         head = name.rstrip("0123456789")

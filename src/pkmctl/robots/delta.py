@@ -187,7 +187,13 @@ class DeltaGeometry:
         return np.array([0.0, 0.0, self.z0])
 
     def radial(self, i: int) -> np.ndarray:
-        """Outward unit vector ``e_i`` of actuator ``i`` (0, 1, 2)."""
+        """Outward unit vector ``e_i`` of actuator ``i`` (0, 1, 2).
+
+        Parameters
+        ----------
+        i : int
+            Actuator index, 0, 1 or 2 (azimuth :data:`ACTUATOR_ANGLES` ``[i]``).
+        """
         phi = ACTUATOR_ANGLES[i]
         return np.array([math.cos(phi), math.sin(phi), 0.0])
 
@@ -248,11 +254,23 @@ class DeltaDynamics:
             raise ValueError(f"elbow_fraction must be in [0, 1], got {self.elbow_fraction!r}")
 
     def I_arm(self, l: float) -> float:
-        """Arm inertia about its pivot with the elbow share of the forearm, kg·m²."""
+        """Arm inertia about its pivot with the elbow share of the forearm, kg·m².
+
+        Parameters
+        ----------
+        l : float
+            Arm length ``P_i A_i``, m (where the elbow share of the forearm sits).
+        """
         return self.I_arm_body + self.elbow_fraction * self.M_forearm * l * l
 
     def I_a(self, l: float) -> float:
-        """Per-joint actuated inertia ``I_mot + I_arm``, kg·m²."""
+        """Per-joint actuated inertia ``I_mot + I_arm``, kg·m².
+
+        Parameters
+        ----------
+        l : float
+            Arm length ``P_i A_i``, m.
+        """
         return self.I_mot + self.I_arm(l)
 
     @property
@@ -261,7 +279,13 @@ class DeltaDynamics:
         return self.M_platform + 3.0 * (1.0 - self.elbow_fraction) * self.M_forearm
 
     def M_g(self, l: float) -> float:
-        """Gravity coefficient ``g (M_arm r_G + ρ M_forearm l)/l``, N."""
+        """Gravity coefficient ``g (M_arm r_G + ρ M_forearm l)/l``, N.
+
+        Parameters
+        ----------
+        l : float
+            Arm length ``P_i A_i``, m.
+        """
         return self.g * (self.M_arm * self.arm_com + self.elbow_fraction * self.M_forearm * l) / l
 
 
@@ -513,7 +537,15 @@ def _igm_arm(p, i, x, y, z):
 
 @kernel
 def igm_point(p, x, y, z):
-    """IGM of one point: ``(q1, q2, q3, status)``, knees-out, in the assembly mode of the DGM."""
+    """IGM of one point: ``(q1, q2, q3, status)``, knees-out, in the assembly mode of the DGM.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    x, y, z : float
+        Platform position, m (z down).
+    """
     q1, st = _igm_arm(p, 0, x, y, z)
     if st != OK:
         return 0.0, 0.0, 0.0, st
@@ -600,7 +632,15 @@ def _cos_sin3(q1, q2, q3):
 
 @kernel
 def dgm_point(p, q1, q2, q3):
-    """DGM of one configuration: ``(x, y, z, status)``."""
+    """DGM of one configuration: ``(x, y, z, status)``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
+    """
     c1, s1, c2, s2, c3, s3 = _cos_sin3(q1, q2, q3)
     return _dgm_cs(p, c1, s1, c2, s2, c3, s3)
 
@@ -626,6 +666,15 @@ def kinematics_point(p, q1, q2, q3, d1, d2, d3):
     """Position, Jacobian and ``J̇q̇`` at one state.
 
     Returns ``(x, y, z, J00, J01, J02, J10, J11, J12, J20, J21, J22, jx, jy, jz, status)``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
+    d1, d2, d3 : float
+        Joint rates ``q̇``, rad/s.
     """
     c1, s1, c2, s2, c3, s3 = _cos_sin3(q1, q2, q3)
     x, y, z, st = _dgm_cs(p, c1, s1, c2, s2, c3, s3)
@@ -662,7 +711,19 @@ def kinematics_point(p, q1, q2, q3, d1, d2, d3):
 
 @kernel
 def forward_dynamics_point(p, q1, q2, q3, d1, d2, d3, t1, t2, t3):
-    """Full-model joint accelerations at one state: ``(q̈1, q̈2, q̈3, status)``, rad/s²."""
+    """Full-model joint accelerations at one state: ``(q̈1, q̈2, q̈3, status)``, rad/s².
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
+    d1, d2, d3 : float
+        Joint rates ``q̇``, rad/s.
+    t1, t2, t3 : float
+        Joint torques ``τ``, N·m.
+    """
     r = kinematics_point(p, q1, q2, q3, d1, d2, d3)
     if r[15] != OK:
         return 0.0, 0.0, 0.0, r[15]
@@ -685,7 +746,19 @@ def forward_dynamics_point(p, q1, q2, q3, d1, d2, d3, t1, t2, t3):
 
 @njit(inline="always")
 def simplified_dynamics_point(p, q1, q2, q3, d1, d2, d3, t1, t2, t3):
-    """Accelerations of the simplified model: diagonal ``I_a``, arm gravity, viscous friction."""
+    """Accelerations of the simplified model: diagonal ``I_a``, arm gravity, viscous friction.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
+    d1, d2, d3 : float
+        Joint rates ``q̇``, rad/s.
+    t1, t2, t3 : float
+        Joint torques ``τ``, N·m.
+    """
     Ia, Mg, fv, l = p[_P.I_A], p[_P.M_G], p[_P.F_V], p[_P.L_ARM]
     return ((t1 + Mg * l * math.cos(q1) - fv * d1) / Ia, (t2 + Mg * l * math.cos(q2) - fv * d2) / Ia,
             (t3 + Mg * l * math.cos(q3) - fv * d3) / Ia, OK)
@@ -697,6 +770,13 @@ def configuration_status_point(p, q1, q2, q3):
 
     In the knees-out mode every ``b_i = u_iᵀv_i > 0``; a negative one means chain ``i`` went through
     a serial singularity into the knees-in mode, where the IGM no longer inverts the DGM.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
     """
     c1, s1, c2, s2, c3, s3 = _cos_sin3(q1, q2, q3)
     x, y, z, st = _dgm_cs(p, c1, s1, c2, s2, c3, s3)
@@ -713,7 +793,15 @@ def configuration_status_point(p, q1, q2, q3):
 
 @kernel
 def jacobian_inverse_point(p, q1, q2, q3):
-    """``J⁻¹`` at one configuration, row-major, then the status (zeros unless OK), rad/m."""
+    """``J⁻¹`` at one configuration, row-major, then the status (zeros unless OK), rad/m.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
+    """
     r = kinematics_point(p, q1, q2, q3, 0.0, 0.0, 0.0)
     if r[15] != OK:
         return (r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11], r[15])
@@ -724,7 +812,17 @@ def jacobian_inverse_point(p, q1, q2, q3):
 @njit(inline="always")
 def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
     """Joint reference of one sample: ``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``, ``q̈ = J⁻¹(Ẍ − J̇q̇)``; returns
-    ``(status, cond(J))``."""
+    ``(status, cond(J))``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    X, Xd, Xdd : ndarray, shape (3,)
+        Platform position (m), velocity (m/s) and acceleration (m/s²).
+    q, qd, qdd : ndarray, shape (3,)
+        Written: the joint angles (rad), rates (rad/s) and accelerations (rad/s²).
+    """
     q1, q2, q3, st = igm_point(p, X[0], X[1], X[2])
     if st == OK:
         r = kinematics_point(p, q1, q2, q3, 0.0, 0.0, 0.0)
@@ -750,13 +848,31 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
 
 @njit(inline="always")
 def arm_gravity(p, q, i):
-    """Gravity column of the simplified regressor for joint ``i``: ``−l cos q_i`` (m)."""
+    """Gravity column of the simplified regressor for joint ``i``: ``−l cos q_i`` (m).
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q : ndarray, shape (3,)
+        Joint angles, rad.
+    i : int
+        Joint index, 0, 1 or 2.
+    """
     return -p[_P.L_ARM] * math.cos(q[i])
 
 
 @njit(inline="always")
 def condition_number(p, q):
-    """``(status, cond(J))`` at ``q``."""
+    """``(status, cond(J))`` at ``q``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q : ndarray, shape (3,)
+        Joint angles, rad.
+    """
     r = kinematics_point(p, q[0], q[1], q[2], 0.0, 0.0, 0.0)
     if r[15] != OK:
         return r[15], math.inf
@@ -765,7 +881,17 @@ def condition_number(p, q):
 
 @njit(inline="always")
 def configuration(p, q, X):
-    """``(status, cond(J))`` at ``q`` and ``X = DGM(q)`` into ``X`` (what the supervisor checks)."""
+    """``(status, cond(J))`` at ``q`` and ``X = DGM(q)`` into ``X`` (what the supervisor checks).
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q : ndarray, shape (3,)
+        Joint angles, rad.
+    X : ndarray, shape (3,)
+        Written: the platform position ``DGM(q)``, m.
+    """
     st = configuration_status_point(p, q[0], q[1], q[2])
     X[0], X[1], X[2], _ = dgm_point(p, q[0], q[1], q[2])
     if st != OK:
@@ -779,6 +905,17 @@ def inverse_dynamics_point(p, q1, q2, q3, d1, d2, d3, a1, a2, a3):
 
     ``τ = I_a q̈ + f_v q̇ − M_g l cos q + M_tot Jᵀ(J q̈ + J̇ q̇ − g_vec)``, the model of
     :func:`forward_dynamics_point` solved for the torque (zeros unless the configuration is regular).
+
+    Parameters
+    ----------
+    p : ndarray
+        The Delta's packed parameter vector (:class:`DeltaPacked`).
+    q1, q2, q3 : float
+        Joint angles, rad.
+    d1, d2, d3 : float
+        Joint rates ``q̇``, rad/s.
+    a1, a2, a3 : float
+        Joint accelerations ``q̈``, rad/s².
     """
     r = kinematics_point(p, q1, q2, q3, d1, d2, d3)
     if r[15] != OK:

@@ -305,7 +305,15 @@ class FiveBar(ParallelRobot):
         return np.array(self.workspace_centre)
 
     def with_modes(self, working_mode: str | None = None, assembly_mode: str | None = None) -> FiveBar:
-        """A copy in other modes (validated), with the workspace centre recomputed for them."""
+        """A copy in other modes (validated), with the workspace centre recomputed for them.
+
+        Parameters
+        ----------
+        working_mode : {"++", "+-", "-+", "--"}, optional
+            Working mode ``σ_1σ_2`` (IGM branches); default the current one.
+        assembly_mode : {"+", "-"}, optional
+            Assembly mode ``σ_A`` (DGM branch); default the current one.
+        """
         return replace(self, working_mode=working_mode or self.working_mode,
                        assembly_mode=assembly_mode or self.assembly_mode, workspace_centre=None)
 
@@ -507,7 +515,19 @@ def _best_conditioned_point(l: float, L: float, d: float, working: str, assembly
 
 @kernel
 def forward_dynamics_point(p, q1, q2, d1, d2, t1, t2):
-    """Full-model joint accelerations at one state: ``(q̈1, q̈2, status)``, rad/s² (zeros unless OK)."""
+    """Full-model joint accelerations at one state: ``(q̈1, q̈2, status)``, rad/s² (zeros unless OK).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
+    t1, t2 : float
+        Joint torques ``τ``, N·m.
+    """
     _, _, J00, J01, J10, J11, jx, jy, st = kinematics_point(p, q1, q2, d1, d2)
     if st != OK:
         return 0.0, 0.0, st
@@ -524,14 +544,36 @@ def forward_dynamics_point(p, q1, q2, d1, d2, t1, t2):
 
 @njit(inline="always")
 def simplified_dynamics_point(p, q1, q2, d1, d2, t1, t2):
-    """Simplified model: ``I_a q̈_i = τ_i + M_g l cos q_i − f_v q̇_i`` (``M_g = 0`` if horizontal)."""
+    """Simplified model: ``I_a q̈_i = τ_i + M_g l cos q_i − f_v q̇_i`` (``M_g = 0`` if horizontal).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
+    t1, t2 : float
+        Joint torques ``τ``, N·m.
+    """
     Ia, Mg, fv, l = p[_P.I_A], p[_P.M_G], p[_P.F_V], p[_P.L_ARM]
     return (t1 + Mg * l * math.cos(q1) - fv * d1) / Ia, (t2 + Mg * l * math.cos(q2) - fv * d2) / Ia, OK
 
 
 @njit(inline="always")
 def arm_gravity(p, q, i):
-    """Gravity column of the simplified regressor for joint ``i``: ``−l cos q_i``, 0 if horizontal."""
+    """Gravity column of the simplified regressor for joint ``i``: ``−l cos q_i``, 0 if horizontal.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q : ndarray, shape (2,)
+        Joint angles, rad.
+    i : int
+        Joint index, 0 or 1.
+    """
     return -p[_P.VERTICAL] * p[_P.L_ARM] * math.cos(q[i])
 
 
@@ -541,6 +583,17 @@ def inverse_dynamics_point(p, q1, q2, d1, d2, a1, a2):
 
     ``τ = I_a q̈ + f_v q̇ − M_g l cos q + M_tot Jᵀ(J q̈ + J̇ q̇ − g_vec)``, the model of
     :func:`forward_dynamics_point` solved for the torque (zeros unless the configuration is regular).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
+    a1, a2 : float
+        Joint accelerations ``q̈``, rad/s².
     """
     _, _, J00, J01, J10, J11, jx, jy, st = kinematics_point(p, q1, q2, d1, d2)
     if st != OK:

@@ -156,6 +156,13 @@ def igm_point(p, x, y):
     """IGM of one point in the working mode: ``(q1, q2, status)``.
 
     The status is OK only if the point is regular and in the assembly mode, i.e. ``DGM(IGM(X)) = X``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    x, y : float
+        End-effector position in the plane, m.
     """
     q1, q2, st = _igm_raw(p, x, y)
     if st != OK:
@@ -172,7 +179,15 @@ def igm_point(p, x, y):
 
 @kernel
 def dgm_point(p, q1, q2):
-    """DGM of one configuration in the assembly mode: ``(x, y, status)``."""
+    """DGM of one configuration in the assembly mode: ``(x, y, status)``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    """
     return _dgm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2))
 
 
@@ -198,6 +213,15 @@ def kinematics_point(p, q1, q2, d1, d2):
     """Position, Jacobian and ``J̇q̇`` at one state.
 
     Returns ``(x, y, J00, J01, J10, J11, jx, jy, status)`` with ``(jx, jy) = J̇q̇``; zeros unless OK.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
     """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     x, y, st = _dgm_cs(p, c1, s1, c2, s2)
@@ -224,7 +248,15 @@ def kinematics_point(p, q1, q2, d1, d2):
 
 @kernel
 def jacobian_inverse_point(p, q1, q2):
-    """``J⁻¹ = B⁻¹A`` at one configuration: ``(K00, K01, K10, K11, status)``, rad/m."""
+    """``J⁻¹ = B⁻¹A`` at one configuration: ``(K00, K01, K10, K11, status)``, rad/m.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     x, y, st = _dgm_cs(p, c1, s1, c2, s2)
     if st != OK:
@@ -238,7 +270,15 @@ def jacobian_inverse_point(p, q1, q2):
 
 @kernel
 def mode_signs_point(p, q1, q2):
-    """Working-mode signs ``(σ_1, σ_2, status)`` of configuration ``q`` (end effector from the DGM)."""
+    """Working-mode signs ``(σ_1, σ_2, status)`` of configuration ``q`` (end effector from the DGM).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     x, y, st = _dgm_cs(p, c1, s1, c2, s2)
     if st != OK:
@@ -262,6 +302,13 @@ def configuration_status_point(p, q1, q2):
     ``‖A_1A_2‖ = 2L`` of the joint space (beyond it the loop cannot close) or with coincident elbows,
     both reported as PARALLEL_SINGULAR; :func:`pose_status_point` checks a pose ``(q, X)`` known in
     full.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
     """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     x, y, st = _dgm_cs(p, c1, s1, c2, s2)
@@ -281,6 +328,15 @@ def pose_status_point(p, q1, q2, x, y):
     Unlike :func:`configuration_status_point`, whose end effector comes from the DGM and so is in the
     assembly mode by construction, this checks both signs: OTHER_WORKING_MODE if a ``σ_i b_i > 0``,
     OTHER_ASSEMBLY_MODE if ``σ_A det A < 0``. The pose is assumed to satisfy the closures.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q1, q2 : float
+        Joint angles, rad.
+    x, y : float
+        End-effector position in the plane, m.
     """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     _, _, _, _, b1, b2, det = _terms(p, c1, s1, c2, s2, x, y)
@@ -304,6 +360,13 @@ def map_point(p, x, y):
     """Singularity-map values at one point: ``(det A/L², cond(J), min |b_i|/(l L), status)``.
 
     ``det A`` is signed (its sign is the assembly mode); the status is that of :func:`igm_point`.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    x, y : float
+        End-effector position in the plane, m.
     """
     q1, q2, st = _igm_raw(p, x, y)
     if st != OK:
@@ -322,7 +385,15 @@ def map_point(p, x, y):
 
 @kernel
 def map_batch(p, X):
-    """:func:`map_point` of every row of ``X``: arrays ``(det A/L², cond, margin, status)``."""
+    """:func:`map_point` of every row of ``X``: arrays ``(det A/L², cond, margin, status)``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    X : ndarray, shape (N, 2)
+        End-effector positions, one per row, m.
+    """
     n = X.shape[0]
     det, cond, margin = np.empty(n), np.empty(n), np.empty(n)
     status = np.zeros(n, dtype=np.int64)
@@ -334,7 +405,17 @@ def map_batch(p, X):
 @njit(inline="always")
 def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
     """Joint reference of one sample: ``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``, ``q̈ = J⁻¹(Ẍ − J̇q̇)``; returns
-    ``(status, cond(J))``."""
+    ``(status, cond(J))``.
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    X, Xd, Xdd : ndarray, shape (2,)
+        End-effector position (m), velocity (m/s) and acceleration (m/s²).
+    q, qd, qdd : ndarray, shape (2,)
+        Written: the joint angles (rad), rates (rad/s) and accelerations (rad/s²).
+    """
     q1, q2, st = igm_point(p, X[0], X[1])
     if st == OK:
         a, b, c, d, st = jacobian_inverse_point(p, q1, q2)
@@ -351,7 +432,15 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
 
 @njit(inline="always")
 def condition_number(p, q):
-    """``(status, cond(J))`` at ``q`` (computed on ``J⁻¹``, whose condition number is the same)."""
+    """``(status, cond(J))`` at ``q`` (computed on ``J⁻¹``, whose condition number is the same).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q : ndarray, shape (2,)
+        Joint angles, rad.
+    """
     a, b, c, d, st = jacobian_inverse_point(p, q[0], q[1])
     if st != OK:
         return st, math.inf
@@ -360,7 +449,17 @@ def condition_number(p, q):
 
 @njit(inline="always")
 def configuration(p, q, X):
-    """``(status, cond(J))`` at ``q`` and ``X = DGM(q)`` into ``X`` (what the supervisor checks)."""
+    """``(status, cond(J))`` at ``q`` and ``X = DGM(q)`` into ``X`` (what the supervisor checks).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`FiveBarPacked`).
+    q : ndarray, shape (2,)
+        Joint angles, rad.
+    X : ndarray, shape (2,)
+        Written: the end-effector position ``DGM(q)``, m.
+    """
     st = configuration_status_point(p, q[0], q[1])
     X[0], X[1], _ = dgm_point(p, q[0], q[1])
     if st != OK:

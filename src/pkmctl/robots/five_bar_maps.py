@@ -162,6 +162,15 @@ def refine_locus_batch(p, A, B, out):
 
     Returns whether each segment gave a point with ``|det A|/L² ≤ 1e-12`` (False if the segment leaves
     the reachable set).
+
+    Parameters
+    ----------
+    p : ndarray
+        The five-bar's packed parameter vector (:class:`~pkmctl.robots.five_bar_kinematics.FiveBarPacked`).
+    A, B : ndarray, shape (N, 2)
+        The segments' end points, one segment per row, m.
+    out : ndarray, shape (N, 2)
+        Written: the point found on each segment, m.
     """
     found = np.zeros(A.shape[0], dtype=np.bool_)
     for k in range(A.shape[0]):

@@ -14,13 +14,27 @@ __all__ = ["condition_number_point", "cross", "inverse3", "jacobi_rotation", "sy
 
 @kernel
 def cross(ax, ay, az, bx, by, bz):
-    """Cross product ``a × b`` of two 3-vectors given by their components."""
+    """Cross product ``a × b`` of two 3-vectors given by their components.
+
+    Parameters
+    ----------
+    ax, ay, az : float
+        Components of ``a``.
+    bx, by, bz : float
+        Components of ``b``.
+    """
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @kernel
 def inverse3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
-    """Determinant and inverse (row-major) of a 3×3 matrix, by the adjugate."""
+    """Determinant and inverse (row-major) of a 3×3 matrix, by the adjugate.
+
+    Parameters
+    ----------
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 : float
+        The matrix's entries, row-major (``a_ij`` in row ``i``, column ``j``).
+    """
     c00 = a11 * a22 - a12 * a21
     c01 = a12 * a20 - a10 * a22
     c02 = a10 * a21 - a11 * a20
@@ -35,7 +49,13 @@ def inverse3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
 
 @kernel
 def condition_number_point(J00, J01, J02, J10, J11, J12, J20, J21, J22):
-    """2-norm condition number of a 3×3 matrix from the extreme eigenvalues of ``JᵀJ``."""
+    """2-norm condition number of a 3×3 matrix from the extreme eigenvalues of ``JᵀJ``.
+
+    Parameters
+    ----------
+    J00, J01, J02, J10, J11, J12, J20, J21, J22 : float
+        The matrix's entries, row-major (for a Jacobian, m/rad).
+    """
     a = J00 * J00 + J10 * J10 + J20 * J20
     b = J01 * J01 + J11 * J11 + J21 * J21
     c = J02 * J02 + J12 * J12 + J22 * J22
@@ -52,6 +72,13 @@ def sym3_extreme_eigenvalues(a, b, c, d, e, f):
 
     Jacobi rotations keep full accuracy on repeated eigenvalues, which the Delta has at every
     point of its axis of symmetry (the closed-form trigonometric solution loses half the digits).
+
+    Parameters
+    ----------
+    a, b, c : float
+        The diagonal entries.
+    d, e, f : float
+        The off-diagonal entries ``(0, 1)``, ``(1, 2)`` and ``(0, 2)``.
     """
     for _ in range(30):
         if d * d + e * e + f * f <= 1e-32 * (a * a + b * b + c * c):
@@ -64,7 +91,17 @@ def sym3_extreme_eigenvalues(a, b, c, d, e, f):
 
 @kernel
 def jacobi_rotation(app, aqq, apq, arp, arq):
-    """One Jacobi rotation zeroing ``a_pq``: new ``(a_pp, a_qq, a_pq, a_rp, a_rq)``."""
+    """One Jacobi rotation zeroing ``a_pq``: new ``(a_pp, a_qq, a_pq, a_rp, a_rq)``.
+
+    Parameters
+    ----------
+    app, aqq : float
+        The diagonal entries ``a_pp`` and ``a_qq`` of the pair rotated.
+    apq : float
+        The off-diagonal entry ``a_pq`` zeroed.
+    arp, arq : float
+        The entries ``a_rp`` and ``a_rq`` of the third index ``r``.
+    """
     if apq == 0.0:
         return app, aqq, apq, arp, arq
     theta = (aqq - app) / (2.0 * apq)

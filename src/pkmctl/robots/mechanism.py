@@ -130,6 +130,15 @@ def platform_split(M_tot: float, share: float, n: int) -> tuple[float, float]:
     below 1 % of an even split; then ``M_tot`` is divided evenly between the platform and the ``n``
     forearm ends. Both are the same model while the closures hold.
 
+    Parameters
+    ----------
+    M_tot : float
+        Mass moving with the platform, kg.
+    share : float
+        The physical mass at each forearm end, kg.
+    n : int
+        The number of forearm ends (chains).
+
     Raises
     ------
     ValueError

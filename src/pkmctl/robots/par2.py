@@ -219,7 +219,13 @@ class Par2(ParallelRobot):
         return self.geometry.centre
 
     def sketch(self, q) -> list[np.ndarray]:
-        """Polylines at ``q``: each chain pivot → elbow → plate end, and the plate, m."""
+        """Polylines at ``q``: each chain pivot → elbow → plate end, and the plate, m.
+
+        Parameters
+        ----------
+        q : array_like, shape (2,)
+            Joint angles, rad.
+        """
         q = np.asarray(q, dtype=float)
         geo = self.geometry
         X = self.dgm(q)
@@ -359,7 +365,15 @@ class Par2Config:
 
 @kernel
 def igm_point(p, x, z):
-    """IGM of one point: ``(q1, q2, status)`` with elbows outward (σ = +1, −1)."""
+    """IGM of one point: ``(q1, q2, status)`` with elbows outward (σ = +1, −1).
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    x, z : float
+        Platform position in the x–z plane, m (z down).
+    """
     l, L = p[_P.L_ARM], p[_P.L_FOREARM]
     q = [0.0, 0.0]
     for i in range(2):
@@ -378,7 +392,15 @@ def igm_point(p, x, z):
 
 @kernel
 def dgm_point(p, q1, q2):
-    """DGM of one configuration: ``(x, z, status)``."""
+    """DGM of one configuration: ``(x, z, status)``.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    """
     return _dgm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2))
 
 
@@ -403,7 +425,17 @@ def _dgm_cs(p, c1, s1, c2, s2):
 
 @kernel
 def forearm_terms(p, q1, q2, x, z):
-    """Forearm vectors ``u_i`` and ``b_i = u_iᵀ v_i``: ``(u1x, u1z, u2x, u2z, b1, b2, detA)``."""
+    """Forearm vectors ``u_i`` and ``b_i = u_iᵀ v_i``: ``(u1x, u1z, u2x, u2z, b1, b2, detA)``.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    x, z : float
+        Platform position in the x–z plane, m.
+    """
     return _forearm_cs(p, math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2), x, z)
 
 
@@ -422,6 +454,15 @@ def kinematics_point(p, q1, q2, d1, d2):
     """Position, Jacobian and ``J̇q̇`` at one state.
 
     Returns ``(x, z, J00, J01, J10, J11, jx, jz, status)`` with ``(jx, jz) = J̇_m q̇``.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
     """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     x, z, st = _dgm_cs(p, c1, s1, c2, s2)
@@ -451,7 +492,19 @@ def kinematics_point(p, q1, q2, d1, d2):
 
 @njit(inline="always")
 def forward_dynamics_point(p, q1, q2, d1, d2, t1, t2):
-    """Full-model joint accelerations (2) at one state: ``(q̈1, q̈2, status)``, rad/s²."""
+    """Full-model joint accelerations (2) at one state: ``(q̈1, q̈2, status)``, rad/s².
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
+    t1, t2 : float
+        Joint torques ``τ``, N·m.
+    """
     x, z, J00, J01, J10, J11, jx, jz, st = kinematics_point(p, q1, q2, d1, d2)
     if st != OK:
         return math.nan, math.nan, st
@@ -471,7 +524,19 @@ def forward_dynamics_point(p, q1, q2, d1, d2, t1, t2):
 
 @njit(inline="always")
 def simplified_dynamics_point(p, q1, q2, d1, d2, t1, t2):
-    """Accelerations of the simplified model (12)–(13): diagonal ``I_a``, no plate, no Coriolis."""
+    """Accelerations of the simplified model (12)–(13): diagonal ``I_a``, no plate, no Coriolis.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
+    t1, t2 : float
+        Joint torques ``τ``, N·m.
+    """
     Ia, Mg, fv, l = p[_P.I_A], p[_P.M_G], p[_P.F_V], p[_P.L_ARM]
     a1 = (t1 + Mg * l * math.cos(q1) - fv * d1) / Ia
     a2 = (t2 + Mg * l * math.cos(q2) - fv * d2) / Ia
@@ -486,6 +551,13 @@ def configuration_status_point(p, q1, q2):
     through a serial singularity into another working mode, where the IGM no longer inverts the DGM.
     The same tests as :func:`kinematics_point` on the same values, with the trigonometry and the
     DGM computed once (the plant checks this every period).
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
     """
     c1, s1, c2, s2 = math.cos(q1), math.sin(q1), math.cos(q2), math.sin(q2)
     x, z, st = _dgm_cs(p, c1, s1, c2, s2)
@@ -504,7 +576,15 @@ def configuration_status_point(p, q1, q2):
 
 @njit(inline="always")
 def jacobian_inverse_point(p, q1, q2):
-    """``J_m⁻¹`` at one configuration: ``(K00, K01, K10, K11, status)``, rad/m (zeros unless OK)."""
+    """``J_m⁻¹`` at one configuration: ``(K00, K01, K10, K11, status)``, rad/m (zeros unless OK).
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    """
     _, _, a, b, c, d, _, _, st = kinematics_point(p, q1, q2, 0.0, 0.0)
     if st != OK:
         return a, b, c, d, st
@@ -515,7 +595,17 @@ def jacobian_inverse_point(p, q1, q2):
 @njit(inline="always")
 def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
     """Joint reference of one Cartesian sample: ``q = IGM(X)``, ``q̇ = J⁻¹Ẋ``, ``q̈ = J⁻¹(Ẍ − J̇q̇)``;
-    returns ``(status, cond(J_m))`` with the closed-form 2-norm condition number."""
+    returns ``(status, cond(J_m))`` with the closed-form 2-norm condition number.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    X, Xd, Xdd : ndarray, shape (2,)
+        Platform position (m), velocity (m/s) and acceleration (m/s²).
+    q, qd, qdd : ndarray, shape (2,)
+        Written: the joint angles (rad), rates (rad/s) and accelerations (rad/s²).
+    """
     q1, q2, st = igm_point(p, X[0], X[1])
     if st == OK:
         _, _, a, b, c, d, _, _, st = kinematics_point(p, q1, q2, 0.0, 0.0)
@@ -539,13 +629,31 @@ def joint_reference(p, X, Xd, Xdd, q, qd, qdd):
 
 @njit(inline="always")
 def arm_gravity(p, q, i):
-    """Gravity column of the simplified regressor (15) for joint ``i``: ``−l cos q_i``."""
+    """Gravity column of the simplified regressor (15) for joint ``i``: ``−l cos q_i``.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q : ndarray, shape (2,)
+        Joint angles, rad.
+    i : int
+        Joint index, 0 or 1.
+    """
     return -p[_P.L_ARM] * math.cos(q[i])
 
 
 @njit(inline="always")
 def condition_number(p, q):
-    """``(status, cond(J_m))`` at ``q``, the 2-norm condition number in closed form."""
+    """``(status, cond(J_m))`` at ``q``, the 2-norm condition number in closed form.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q : ndarray, shape (2,)
+        Joint angles, rad.
+    """
     _, _, a, b, c, d, _, _, st = kinematics_point(p, q[0], q[1], 0.0, 0.0)
     if st != OK:
         return st, math.inf
@@ -559,7 +667,17 @@ def condition_number(p, q):
 def configuration(p, q, X):
     """``(status, cond(J_m))`` at ``q`` and ``X = DGM(q)`` into ``X``, from one evaluation of the
     geometry (what the supervisor checks every period): the status of
-    :func:`configuration_status_point`, the condition number of :func:`condition_number`."""
+    :func:`configuration_status_point`, the condition number of :func:`condition_number`.
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q : ndarray, shape (2,)
+        Joint angles, rad.
+    X : ndarray, shape (2,)
+        Written: the platform position ``DGM(q)``, m.
+    """
     c1, s1, c2, s2 = math.cos(q[0]), math.sin(q[0]), math.cos(q[1]), math.sin(q[1])
     x, z, st = _dgm_cs(p, c1, s1, c2, s2)
     X[0], X[1] = x, z
@@ -587,6 +705,17 @@ def inverse_dynamics_point(p, q1, q2, d1, d2, a1, a2):
 
     ``τ = I_a q̈ + f_v q̇ − M_g l cos q + M_tot J_mᵀ(J_m q̈ + J̇_m q̇ − g_vec)``, the same model as
     :func:`forward_dynamics_point` solved for the torque (zeros unless the configuration is regular).
+
+    Parameters
+    ----------
+    p : ndarray
+        Par2's packed parameter vector (:class:`Par2Packed`).
+    q1, q2 : float
+        Joint angles, rad.
+    d1, d2 : float
+        Joint rates ``q̇``, rad/s.
+    a1, a2 : float
+        Joint accelerations ``q̈``, rad/s².
     """
     _, _, J00, J01, J10, J11, jx, jz, st = kinematics_point(p, q1, q2, d1, d2)
     if st != OK:
