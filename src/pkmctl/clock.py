@@ -55,11 +55,23 @@ class Pacer:
         self.spin_ns = int(spin_ns)
 
     def deadline(self, k: int) -> int:
-        """The deadline of period ``k``, ns."""
+        """The deadline of period ``k``, ns.
+
+        Parameters
+        ----------
+        k : int
+            The period's index (period 0's deadline is ``start_ns``).
+        """
         return self.start_ns + k * self.period_ns
 
     def wait(self, k: int) -> int:
-        """Return at the deadline of period ``k``; the lateness of the wake-up, ns (≥ 0)."""
+        """Return at the deadline of period ``k``; the lateness of the wake-up, ns (≥ 0).
+
+        Parameters
+        ----------
+        k : int
+            The period's index.
+        """
         target = self.start_ns + k * self.period_ns
         remaining = target - now_ns()
         if remaining > self.spin_ns:
@@ -70,7 +82,13 @@ class Pacer:
                 return t - target
 
     def periods_behind(self, k: int) -> int:
-        """Whole periods the clock is past the deadline of period ``k`` (0 when on time)."""
+        """Whole periods the clock is past the deadline of period ``k`` (0 when on time).
+
+        Parameters
+        ----------
+        k : int
+            The period's index.
+        """
         return max(0, (now_ns() - self.deadline(k)) // self.period_ns)
 
 
@@ -160,14 +178,26 @@ class Lateness:
         self.missed = 0
 
     def record(self, late_ns: int) -> None:
-        """Count one wake-up ``late_ns`` after its deadline."""
+        """Count one wake-up ``late_ns`` after its deadline.
+
+        Parameters
+        ----------
+        late_ns : int
+            The wake-up's lateness after its deadline, ns (≥ 0).
+        """
         self._hist[min(late_ns // 1000, _LATENESS_BINS)] += 1
         self.wakeups += 1
         if late_ns > self.max_ns:
             self.max_ns = late_ns
 
     def percentile(self, p: float) -> float:
-        """The ``p``-th percentile of the lateness, µs (bin upper edge)."""
+        """The ``p``-th percentile of the lateness, µs (bin upper edge).
+
+        Parameters
+        ----------
+        p : float
+            The percentile, 0 to 100.
+        """
         if not self.wakeups:
             return 0.0
         rank = math.ceil(p / 100 * self.wakeups)

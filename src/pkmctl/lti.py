@@ -114,7 +114,13 @@ class StateSpace:
         return self.C @ np.linalg.solve(M, np.broadcast_to(self.B, (f.size, n, self.B.shape[1]))) + self.D
 
     def transformed(self, T: np.ndarray) -> StateSpace:
-        """The same system in the coordinates ``x = T x̃``."""
+        """The same system in the coordinates ``x = T x̃``.
+
+        Parameters
+        ----------
+        T : ndarray, shape (n, n)
+            The invertible change of coordinates, ``x = T x̃``.
+        """
         Ti = np.linalg.inv(T)
         return replace(self, A=Ti @ self.A @ T, B=Ti @ self.B, C=self.C @ T)
 
@@ -325,7 +331,15 @@ def d2c_bilinear(system) -> StateSpace:
 
 
 def sigma_max(system, f_hz) -> np.ndarray:
-    """Largest singular value of the frequency response at ``f_hz`` (Hz)."""
+    """Largest singular value of the frequency response at ``f_hz`` (Hz).
+
+    Parameters
+    ----------
+    system : StateSpace or anything :func:`as_state_space` takes
+        The system.
+    f_hz : array_like
+        Frequencies, Hz.
+    """
     return np.linalg.svd(as_state_space(system).freqresp(f_hz), compute_uv=False)[:, 0]
 
 
@@ -416,7 +430,15 @@ def four_block(G, K) -> StateSpace:
 
 
 def closed_loop_poles(G, K) -> np.ndarray:
-    """Poles of the positive-feedback loop ``u = K y`` (rad/s, or z in discrete time)."""
+    """Poles of the positive-feedback loop ``u = K y`` (rad/s, or z in discrete time).
+
+    Parameters
+    ----------
+    G : StateSpace
+        Plant, ``p`` outputs and ``m`` inputs.
+    K : StateSpace
+        Controller (positive feedback), ``m`` outputs and ``p`` inputs, same ``dt``.
+    """
     return four_block(G, K).poles()
 
 

@@ -85,7 +85,13 @@ def param(default=dataclasses.MISSING, *, unit: str = "", key: str | None = None
 
 
 def key_of(f: dataclasses.Field) -> str:
-    """The scenario key of a field."""
+    """The scenario key of a field.
+
+    Parameters
+    ----------
+    f : dataclasses.Field
+        A field of a scenario section (its ``key`` metadata, else its name).
+    """
     return f.metadata.get("key", f.name)
 
 
@@ -176,6 +182,17 @@ def _bounds(name: str, value, meta: dict) -> None:
 def check_value(name: str, hint, value, meta: dict):
     """``value`` converted to the field type ``hint`` and checked against ``meta``.
 
+    Parameters
+    ----------
+    name : str
+        The value's scenario name, ``section.key``, for the message.
+    hint : type
+        The field's type annotation (``bool``, ``str``, ``int``, ``float``, a tuple, optionally ``None``).
+    value : object
+        The value read from the scenario.
+    meta : dict
+        The field's metadata: any of ``min``, ``gt``, ``max``, ``lt``, ``choices``.
+
     Raises
     ------
     ScenarioError
@@ -253,7 +270,13 @@ def _checked(cls, f, hint, raw, section: str):
 def value_image(value):
     """A hashable image of plain data that tells apart values Python calls equal (``1``, ``1.0``,
     ``True``; ``0.0`` and ``-0.0``, by a float's exact ``repr``): the key of every cache of checked
-    or built values."""
+    or built values.
+
+    Parameters
+    ----------
+    value : object
+        Plain data: dicts, lists, tuples and scalars, nested.
+    """
     if isinstance(value, dict):
         return ("dict", tuple((k, value_image(v)) for k, v in value.items()))
     if isinstance(value, list | tuple):
@@ -280,7 +303,17 @@ def derived(section, name: str, build):
     """``build()``, kept on the frozen ``section`` under ``name`` and returned from there afterwards: a
     value derived from a section's keys alone (which never change) is built once per section object,
     and a sweep's points share their unchanged sections. What ``build`` returns is shared: it must be
-    immutable, or copied by the caller before any change."""
+    immutable, or copied by the caller before any change.
+
+    Parameters
+    ----------
+    section : object
+        A frozen section (a dataclass instance) that holds the value.
+    name : str
+        The attribute it is kept under.
+    build : callable
+        Builds the value, with no argument.
+    """
     value = section.__dict__.get(name)
     if value is None:
         value = build()
@@ -290,6 +323,15 @@ def derived(section, name: str, build):
 
 def from_mapping(cls, mapping: dict, section: str):
     """Build the section ``cls`` from a mapping of scenario keys, refusing unknown keys.
+
+    Parameters
+    ----------
+    cls : type
+        The section's dataclass.
+    mapping : dict
+        The section's keys and values, as read from the scenario.
+    section : str
+        The section's name, for messages.
 
     Raises
     ------

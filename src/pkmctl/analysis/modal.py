@@ -24,7 +24,17 @@ __all__ = ["held_frequencies", "workspace_map"]
 
 
 def held_frequencies(robot, q: np.ndarray, k: float) -> np.ndarray:
-    """Elastic frequencies (Hz, ascending) with the rotors held, at arm configuration ``q``."""
+    """Elastic frequencies (Hz, ascending) with the rotors held, at arm configuration ``q``.
+
+    Parameters
+    ----------
+    robot : Robot
+        A two-joint robot (Par2): its arm inertia ``I_arm`` (kg·m²), ``M_tot`` (kg) and Jacobian.
+    q : ndarray, shape (2,)
+        Arm-side configuration, rad.
+    k : float
+        Transmission stiffness, N·m/rad.
+    """
     dyn = robot.dynamics
     J = robot.jacobian(np.asarray(q, dtype=float))
     M = dyn.I_arm * np.eye(2) + dyn.M_tot * J.T @ J
@@ -33,6 +43,15 @@ def held_frequencies(robot, q: np.ndarray, k: float) -> np.ndarray:
 
 def workspace_map(robot, k: float, x: np.ndarray, z: np.ndarray) -> dict[str, np.ndarray]:
     """First and second frequencies (Hz) on the grid ``x × z`` (m), free and with rotors held.
+
+    Parameters
+    ----------
+    robot : Robot
+        A two-joint robot in the x–z plane (Par2).
+    k : float
+        Transmission stiffness, N·m/rad.
+    x, z : ndarray
+        The grid's abscissas and depths, m.
 
     Returns
     -------

@@ -47,38 +47,86 @@ def f(s: np.ndarray, d_max: float, d_bar: float, eps: float) -> np.ndarray:
 
 
 def positive_interval(d_max: float, d_bar: float, eps: float) -> tuple[float, float]:
-    """The interval ``[0, d_max ε/(d̄ − d_max)]`` (rad/s) where ``f ≥ 0``."""
+    """The interval ``[0, d_max ε/(d̄ − d_max)]`` (rad/s) where ``f ≥ 0``.
+
+    Parameters
+    ----------
+    d_max, d_bar : float
+        Disturbance bound and gain d̄, N·m (``d_bar > d_max``).
+    eps : float
+        ``ε = 1/α``, rad/s.
+    """
     _check_dbar(d_max, d_bar)
     return 0.0, d_max * eps / (d_bar - d_max)
 
 
 def s_argmax(d_max: float, d_bar: float, eps: float) -> float:
-    """``‖s‖_M = ε(√(d̄/(d̄ − d_max)) − 1)`` (38), rad/s: where ``f`` is largest."""
+    """``‖s‖_M = ε(√(d̄/(d̄ − d_max)) − 1)`` (38), rad/s: where ``f`` is largest.
+
+    Parameters
+    ----------
+    d_max, d_bar : float
+        Disturbance bound and gain d̄, N·m (``d_bar > d_max``).
+    eps : float
+        ``ε = 1/α``, rad/s.
+    """
     _check_dbar(d_max, d_bar)
     return eps * (math.sqrt(d_bar / (d_bar - d_max)) - 1.0)
 
 
 def c_of_dbar(d_max: float, d_bar: float) -> float:
-    """``c(d̄) = (r − 1) − d̄ (r − 1)²/(d_max r)``, ``r = √(d̄/(d̄ − d_max))`` (39), dimensionless."""
+    """``c(d̄) = (r − 1) − d̄ (r − 1)²/(d_max r)``, ``r = √(d̄/(d̄ − d_max))`` (39), dimensionless.
+
+    Parameters
+    ----------
+    d_max, d_bar : float
+        Disturbance bound and gain d̄, N·m (``d_bar > d_max``).
+    """
     _check_dbar(d_max, d_bar)
     r = math.sqrt(d_bar / (d_bar - d_max))
     return (r - 1.0) - d_bar * (r - 1.0) ** 2 / (d_max * r)
 
 
 def f_max(d_max: float, d_bar: float, eps: float) -> float:
-    """``f_max = ε d_max c(d̄)`` (40)–(41), N·m·rad/s."""
+    """``f_max = ε d_max c(d̄)`` (40)–(41), N·m·rad/s.
+
+    Parameters
+    ----------
+    d_max, d_bar : float
+        Disturbance bound and gain d̄, N·m (``d_bar > d_max``).
+    eps : float
+        ``ε = 1/α``, rad/s.
+    """
     return eps * d_max * c_of_dbar(d_max, d_bar)
 
 
 def inertia_bounds(robot, q: np.ndarray) -> tuple[float, float]:
-    """``(C_m, C_M)``: extreme eigenvalues of ``I_eq(q)`` over the configurations ``q`` (N, 2), kg·m²."""
+    """``(C_m, C_M)``: extreme eigenvalues of ``I_eq(q)`` over the configurations ``q`` (N, 2), kg·m².
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot whose full-model inertia is bounded.
+    q : ndarray, shape (N, n)
+        Joint configurations, rad.
+    """
     eig = np.linalg.eigvalsh(robot.inertia(np.atleast_2d(q)))
     return float(eig.min()), float(eig.max())
 
 
 def inertia_bounds_box(robot, x_range: tuple[float, float], z_range: tuple[float, float],
                        n: int = 41) -> tuple[float, float]:
-    """``(C_m, C_M)`` over an ``n × n`` grid of the Cartesian box ``x_range × z_range`` (m), kg·m²."""
+    """``(C_m, C_M)`` over an ``n × n`` grid of the Cartesian box ``x_range × z_range`` (m), kg·m².
+
+    Parameters
+    ----------
+    robot : Robot
+        A robot in the x–z plane (two task axes).
+    x_range, z_range : tuple of float
+        ``(low, high)`` of the box along x and z, m.
+    n : int
+        Grid points along each side.
+    """
     xs, zs = np.meshgrid(np.linspace(*x_range, n), np.linspace(*z_range, n))
     X = np.column_stack([xs.ravel(), zs.ravel()])
     return inertia_bounds(robot, robot.igm(X))
@@ -162,7 +210,17 @@ def figure8_numbers() -> dict:
 
 
 def sliding_variable(run, lam: float, estimated: bool = True) -> np.ndarray:
-    """``s = ė + λe`` (5) along a run, rad/s, shape (N, n); ``ė`` from the estimate or the truth."""
+    """``s = ė + λe`` (5) along a run, rad/s, shape (N, n); ``ė`` from the estimate or the truth.
+
+    Parameters
+    ----------
+    run : mapping of str to ndarray
+        A recorded run: ``q_d``, ``q_m`` (rad), ``qdot_d`` and ``qdot_hat`` or ``qdot`` (rad/s), rows (N, n).
+    lam : float
+        Sliding-surface slope ``λ``, 1/s.
+    estimated : bool
+        Take ``ė`` from the observer's estimate ``qdot_hat`` (default) or from the true ``qdot``.
+    """
     e = run["q_d"] - run["q_m"]
     v = run["qdot_hat"] if estimated else run["qdot"]
     return (run["qdot_d"] - v) + lam * e
@@ -173,6 +231,16 @@ def disturbance(run, plant_robot, lam: float) -> np.ndarray:
 
     ``M_tot`` is the plant's (the mass the Dual Mode model leaves out); ``J̇_m`` is the time
     derivative of ``J_m(q(t))`` along the run (central differences at the sampling rate).
+
+    Parameters
+    ----------
+    run : mapping of str to ndarray
+        A recorded run: ``t`` (s), ``q``, ``q_d``, ``q_m`` (rad), ``qdot_d``, ``qdot_hat`` (rad/s) and
+        ``qddot_d`` (rad/s²), rows (N, n).
+    plant_robot : Robot
+        The plant's robot (its ``M_tot``, kg, and Jacobian ``J_m``).
+    lam : float
+        Sliding-surface slope ``λ``, 1/s.
     """
     q = np.ascontiguousarray(run["q"])
     e = run["q_d"] - run["q_m"]

@@ -113,6 +113,11 @@ class FourierTrajectory:
     def for_robot(self, robot) -> FourierTrajectory:
         """This trajectory with ``q0`` and one list of ``a``, ``b`` per joint of ``robot``.
 
+        Parameters
+        ----------
+        robot : Robot
+            The robot that follows the trajectory (its ``n_joints``, and its workspace centre for ``q0``).
+
         Raises
         ------
         ScenarioError
@@ -222,7 +227,19 @@ class FourierTrajectory:
 
 
 def series(t, base_hz, q0, a, b):
-    """The Fourier series' ``q, q̇, q̈`` (module docstring) at ``t`` (N,) for ``a, b`` of shape (n, H)."""
+    """The Fourier series' ``q, q̇, q̈`` (module docstring) at ``t`` (N,) for ``a, b`` of shape (n, H).
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Times, s.
+    base_hz : float
+        Base frequency ``f_f``, Hz.
+    q0 : ndarray, shape (n,)
+        Joint angles at the start of every period, rad.
+    a, b : ndarray, shape (n, H)
+        Velocity amplitudes of the sine and cosine terms, rad/s.
+    """
     w = 2.0 * math.pi * base_hz * np.arange(1, a.shape[1] + 1)      # (H,)
     S, C = np.sin(np.outer(t, w)), np.cos(np.outer(t, w))           # (N, H)
     q = q0 + S @ (a / w).T - (C - 1.0) @ (b / w).T
@@ -232,7 +249,19 @@ def series(t, base_hz, q0, a, b):
 @kernel
 def task_reference_batch(p, Q, Qd, Qdd, X, Xd, Xdd, cond):
     """``X = DGM(q)``, ``Ẋ = J q̇``, ``Ẍ = J q̈ + J̇ q̇`` and cond(J) of every row; returns each row's
-    configuration status (0: regular; then the other outputs of that row are not meaningful)."""
+    configuration status (0: regular; then the other outputs of that row are not meaningful).
+
+    Parameters
+    ----------
+    p : ndarray
+        The robot's packed parameter vector.
+    Q, Qd, Qdd : ndarray, shape (N, n)
+        Joint angles (rad), rates (rad/s) and accelerations (rad/s²), one sample per row.
+    X, Xd, Xdd : ndarray, shape (N, m)
+        Written: the platform position (m), velocity (m/s) and acceleration (m/s²) of each row.
+    cond : ndarray, shape (N,)
+        Written: cond(J) of each row.
+    """
     n, m = Q.shape[1], X.shape[1]
     status = np.zeros(Q.shape[0], dtype=np.int64)
     J, jdqd = np.empty((m, n)), np.empty(m)

@@ -214,6 +214,11 @@ class PickAndPlace:
 
         For the arch it also records the robot's upward direction (the copy's :meth:`up`).
 
+        Parameters
+        ----------
+        robot : Robot
+            The robot that follows the reference (its ``axes``, workspace centre and vertical axis).
+
         Raises
         ------
         ScenarioError

@@ -43,7 +43,13 @@ class Profile:
             raise ScenarioError(f"unknown profile {self.name!r} (known: {known})")
 
     def evaluate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``s, s', s''`` at normalised times ``tau`` (clipped to [0, 1])."""
+        """``s, s', s''`` at normalised times ``tau`` (clipped to [0, 1]).
+
+        Parameters
+        ----------
+        tau : array_like
+            Normalised times, 0 at the start and 1 at the end of the motion.
+        """
         tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
         if self.name == "cycloidal":
             w = 2 * math.pi

@@ -168,5 +168,13 @@ def check_reachable(t, X, status, cond, robot, max_condition: float) -> int:
 
 
 def point_text(X: np.ndarray, digits: int = 6) -> str:
-    """``(x, z)``-style text of a point."""
+    """``(x, z)``-style text of a point.
+
+    Parameters
+    ----------
+    X : ndarray
+        The point's coordinates, m.
+    digits : int
+        Significant digits of each coordinate.
+    """
     return "(" + ", ".join(f"{v:.{digits}g}" for v in X) + ")"

@@ -27,7 +27,17 @@ EI_TOLERANCE = 0.05
 
 
 def impulses(kind: str, f_hz: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
-    """Amplitudes and times (s) of the shaper ``kind`` for a mode at ``f_hz`` with ratio ``zeta``."""
+    """Amplitudes and times (s) of the shaper ``kind`` for a mode at ``f_hz`` with ratio ``zeta``.
+
+    Parameters
+    ----------
+    kind : {"none", "zv", "zvd", "ei"}
+        The shaper (:data:`SHAPERS`).
+    f_hz : float
+        The mode's natural frequency, Hz.
+    zeta : float
+        Its damping ratio, ``0 ≤ ζ < 1``.
+    """
     if kind == "none":
         return np.array([1.0]), np.array([0.0])
     root = math.sqrt(1.0 - zeta**2)
@@ -44,7 +54,19 @@ def impulses(kind: str, f_hz: float, zeta: float) -> tuple[np.ndarray, np.ndarra
 
 
 def residual_fraction(kind: str, f_design: float, zeta: float, f: np.ndarray) -> np.ndarray:
-    """Residual vibration of a shaped impulse relative to an unshaped one, for modes at ``f`` Hz."""
+    """Residual vibration of a shaped impulse relative to an unshaped one, for modes at ``f`` Hz.
+
+    Parameters
+    ----------
+    kind : {"none", "zv", "zvd", "ei"}
+        The shaper (:data:`SHAPERS`).
+    f_design : float
+        The frequency the shaper is designed for, Hz.
+    zeta : float
+        The modes' damping ratio, ``0 ≤ ζ < 1``.
+    f : array_like
+        The modes' natural frequencies, Hz.
+    """
     A, t = impulses(kind, f_design, zeta)
     f = np.asarray(f, dtype=float)
     w = 2 * math.pi * f
