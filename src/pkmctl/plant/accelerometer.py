@@ -81,18 +81,42 @@ class Accelerometer:
 
     def channels(self, axes: int, n_cmd: int = 0, stage: bool = False) -> np.ndarray:
         """The loop's auxiliary-channel vector for this sensor on ``axes`` task axes
-        (:func:`pkmctl.plant.auxiliary.aux_channels`), with ``n_cmd`` auxiliary commands."""
+        (:func:`pkmctl.plant.auxiliary.aux_channels`), with ``n_cmd`` auxiliary commands.
+
+        Parameters
+        ----------
+        axes : int
+            Task axes measured (one auxiliary measurement each, of :attr:`noise_std` and ±:attr:`range`,
+            m/s²).
+        n_cmd : int, optional
+            Auxiliary commands the plant takes after the torques.
+        stage : bool, optional
+            Whether the vibration-control stage runs.
+        """
         return aux_channels(n_cmd, np.full(axes, self.noise_std), np.full(axes, self.range), self.seed, stage)
 
 
 def plane_gravity(robot) -> float:
     """The gravity along the robot's vertical task axis, m/s²: what the accelerometer reads at rest
-    (0 for a robot moving in a horizontal plane, such as the horizontal five-bar)."""
+    (0 for a robot moving in a horizontal plane, such as the horizontal five-bar).
+
+    Parameters
+    ----------
+    robot
+        The robot; its ``dynamics.g_plane`` (or else ``dynamics.g``), m/s², is read.
+    """
     return float(getattr(robot.dynamics, "g_plane", robot.dynamics.g))
 
 
 def accelerometer_of(sensor) -> Accelerometer | None:
-    """The scenario's accelerometer (``[sensor]`` section), or None when there is none."""
+    """The scenario's accelerometer (``[sensor]`` section), or None when there is none.
+
+    Parameters
+    ----------
+    sensor
+        The scenario's ``[sensor]`` section: ``accelerometer`` (on or off), ``accelerometer_range``
+        (±m/s²), ``accelerometer_noise_density`` (m/s²/√Hz), ``accelerometer_hz`` (Hz) and ``seed``.
+    """
     if not getattr(sensor, "accelerometer", False):
         return None
     return Accelerometer(sensor.accelerometer_range, sensor.accelerometer_noise_density,

@@ -49,6 +49,17 @@ FIELDS = 5
 def per_motor(values: tuple, n: int, default: float, name: str) -> np.ndarray:
     """A per-motor list from the scenario (empty: ``default`` for every motor; one value: for all).
 
+    Parameters
+    ----------
+    values : tuple of float
+        The scenario's values: none, one, or one per motor.
+    n : int
+        Motors.
+    default : float
+        The value of every motor when ``values`` is empty.
+    name : str
+        The ``[plant]`` key, for the error message.
+
     Raises
     ------
     ScenarioError
@@ -71,7 +82,17 @@ def _per_motor(values: tuple, n: int, default: float, name: str) -> list[float]:
 
 def actuation_block(config, n: int) -> np.ndarray:
     """The block of the ``[plant]`` section ``config`` for ``n`` motors (:class:`ActuationPacked`);
-    a ``config`` without these keys (a bare transmission) gives the ideal block."""
+    a ``config`` without these keys (a bare transmission) gives the ideal block.
+
+    Parameters
+    ----------
+    config
+        The ``[plant]`` section: ``torque_constant_error`` (relative), ``torque_offset`` (N·m),
+        ``coulomb`` (N·m), ``viscous_extra`` (N·m·s/rad), per motor; ``current_loop_hz`` (Hz, 0: ideal
+        loop) and ``friction_smoothing`` (rad/s).
+    n : int
+        Motors.
+    """
     def get(name, default):
         return getattr(config, name, default)
 
@@ -87,14 +108,37 @@ def actuation_block(config, n: int) -> np.ndarray:
 
 
 def lag_states(config) -> int:
-    """1 when the plant carries a current-loop state per motor, else 0."""
+    """1 when the plant carries a current-loop state per motor, else 0.
+
+    Parameters
+    ----------
+    config
+        The ``[plant]`` section (its ``current_loop_hz``, Hz: a current loop when positive).
+    """
     return 1 if getattr(config, "current_loop_hz", 0.0) > 0.0 else 0
 
 
 @njit(inline="always")
 def effective_torque(pp, a0, x, tau, rate, lag, n):
     """``τ_eff`` into the block's scratch and its offset returned; ``x[rate + i]`` is motor i's rate,
-    ``x[lag + i]`` its current-loop state (``lag < 0``: none). Ideal block: ``tau`` itself, offset −1."""
+    ``x[lag + i]`` its current-loop state (``lag < 0``: none). Ideal block: ``tau`` itself, offset −1.
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's parameter vector; the block starts at ``a0`` and its scratch gets ``τ_eff`` (N·m).
+    a0 : int
+        Where the block starts in ``pp``.
+    x : ndarray of float64
+        The plant's state: motor rates (rad/s) from ``rate``, current-loop torques (N·m) from ``lag``.
+    tau : ndarray of float64, shape (n,)
+        The commanded torques, N·m.
+    rate, lag : int
+        Where the motor rates and the current-loop states start in ``x`` (``lag < 0``: no current
+        loop).
+    n : int
+        Motors.
+    """
     if pp[a0 + _A.IDEAL] > 0.0:
         return -1
     base = a0 + _A.PER_MOTOR
@@ -110,7 +154,25 @@ def effective_torque(pp, a0, x, tau, rate, lag, n):
 
 @njit(inline="always")
 def lag_rates(pp, a0, x, tau, lag, dx, n):
-    """``τ̇_a = ω_c (τ_cmd − τ_a)`` into ``dx[lag:lag+n]`` (nothing when there is no current loop)."""
+    """``τ̇_a = ω_c (τ_cmd − τ_a)`` into ``dx[lag:lag+n]`` (nothing when there is no current loop).
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's parameter vector (the block's ``ω_c``, rad/s, is read).
+    a0 : int
+        Where the block starts in ``pp``.
+    x : ndarray of float64
+        The plant's state (the current-loop torques ``τ_a``, N·m, from ``lag``).
+    tau : ndarray of float64, shape (n,)
+        The commanded torques ``τ_cmd``, N·m.
+    lag : int
+        Where the current-loop states start in ``x`` and ``dx`` (``lag < 0``: none).
+    dx : ndarray of float64
+        The state derivative, written at ``lag:lag+n`` (N·m/s).
+    n : int
+        Motors.
+    """
     if lag < 0:
         return
     w = pp[a0 + _A.OMEGA_C]

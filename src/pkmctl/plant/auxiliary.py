@@ -49,7 +49,13 @@ _X = AuxPacked
 
 
 def splitmix64(seed: int) -> int:
-    """The splitmix64 hash of ``seed`` (a non-zero 64-bit generator state)."""
+    """The splitmix64 hash of ``seed`` (a non-zero 64-bit generator state).
+
+    Parameters
+    ----------
+    seed : int
+        The seed (taken modulo 2⁶⁴).
+    """
     z = (int(seed) + 0x9E3779B97F4A7C15) & ((1 << 64) - 1)
     z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & ((1 << 64) - 1)
     z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & ((1 << 64) - 1)
@@ -103,13 +109,25 @@ def _next_u64(aux):
 
 @njit(inline="always")
 def uniform(aux):
-    """A uniform deviate in (0, 1) from the generator in ``aux`` (53 bits)."""
+    """A uniform deviate in (0, 1) from the generator in ``aux`` (53 bits).
+
+    Parameters
+    ----------
+    aux : ndarray of float64
+        The auxiliary-channel vector (:class:`AuxPacked`); its generator state is advanced.
+    """
     return (float(_next_u64(aux) >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
 @njit(inline="always")
 def gaussian(aux):
-    """A standard normal deviate from the generator in ``aux`` (Box–Muller, cosine branch)."""
+    """A standard normal deviate from the generator in ``aux`` (Box–Muller, cosine branch).
+
+    Parameters
+    ----------
+    aux : ndarray of float64
+        The auxiliary-channel vector (:class:`AuxPacked`); its generator state is advanced twice.
+    """
     u1 = uniform(aux)
     u2 = uniform(aux)
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
@@ -117,7 +135,17 @@ def gaussian(aux):
 
 @njit(inline="always")
 def read_aux(aux, j, value):
-    """Reading of auxiliary measurement ``j`` of true value ``value``: noise, then the range's clip."""
+    """Reading of auxiliary measurement ``j`` of true value ``value``: noise, then the range's clip.
+
+    Parameters
+    ----------
+    aux : ndarray of float64
+        The auxiliary-channel vector (:class:`AuxPacked`): the measurement's noise std and range.
+    j : int
+        The measurement (0 to a − 1).
+    value : float
+        Its true value, in its unit (m/s² for the accelerometer).
+    """
     a = int(aux[_X.N_MEAS])
     std = aux[_X.CHANNELS + j]
     if std > 0.0:
@@ -128,6 +156,14 @@ def read_aux(aux, j, value):
 
 @kernel
 def draw_gaussians(aux, out):
-    """Fill ``out`` with standard normal deviates from the generator in ``aux`` (tests, experiments)."""
+    """Fill ``out`` with standard normal deviates from the generator in ``aux`` (tests, experiments).
+
+    Parameters
+    ----------
+    aux : ndarray of float64
+        The auxiliary-channel vector (:class:`AuxPacked`); its generator state is advanced.
+    out : ndarray of float64, 1-D
+        Filled with the deviates.
+    """
     for i in range(out.shape[0]):
         out[i] = gaussian(aux)

@@ -141,15 +141,33 @@ class BeamModes:
         return self.scale[:, None] * b**derivative * (a - self.sigma[:, None] * bb)
 
     def shape(self, xi) -> np.ndarray:
-        """``φ_j(ξ)``, shape ``(r, len(ξ))``."""
+        """``φ_j(ξ)``, shape ``(r, len(ξ))``.
+
+        Parameters
+        ----------
+        xi : float or array_like
+            Abscissas along the beam over its length, ``ξ = x/l`` (dimensionless, 0 at the clamp).
+        """
         return self._terms(xi, 0)
 
     def slope(self, xi) -> np.ndarray:
-        """``dφ_j/dξ``, shape ``(r, len(ξ))``."""
+        """``dφ_j/dξ``, shape ``(r, len(ξ))``.
+
+        Parameters
+        ----------
+        xi : float or array_like
+            Abscissas along the beam over its length, ``ξ = x/l`` (dimensionless, 0 at the clamp).
+        """
         return self._terms(xi, 1)
 
     def curvature(self, xi) -> np.ndarray:
-        """``d²φ_j/dξ²``, shape ``(r, len(ξ))``."""
+        """``d²φ_j/dξ²``, shape ``(r, len(ξ))``.
+
+        Parameters
+        ----------
+        xi : float or array_like
+            Abscissas along the beam over its length, ``ξ = x/l`` (dimensionless, 0 at the clamp).
+        """
         return self._terms(xi, 2)
 
 
@@ -228,12 +246,24 @@ def modal_integrals(modes: BeamModes, length: float, rho: float) -> ModalIntegra
 
 
 def arm_inertia(robot) -> float:
-    """The arm's own inertia about its hub, kg·m²: the simplified model's ``I_a`` less ``I_mot``."""
+    """The arm's own inertia about its hub, kg·m²: the simplified model's ``I_a`` less ``I_mot``.
+
+    Parameters
+    ----------
+    robot
+        The robot (its nominal parameters and the motor inertia ``I_mot``, kg·m²).
+    """
     return float(robot.nominal_parameters()[0] - robot.dynamics.I_mot)
 
 
 def tip_mass(robot) -> float:
-    """What the elbow carries at the workspace centre, kg: ``mean_i (M_arm(q_c) − I_arm)_ii / l²``."""
+    """What the elbow carries at the workspace centre, kg: ``mean_i (M_arm(q_c) − I_arm)_ii / l²``.
+
+    Parameters
+    ----------
+    robot
+        The robot (its inertia matrix at the workspace centre and its arm length ``l``, m).
+    """
     q = robot.igm(robot.centre)
     inertia = robot.with_dynamics(I_mot=0.0, f_v=0.0).inertia(q)
     return float(np.mean(np.diag(inertia) - arm_inertia(robot)) / robot.geometry.l**2)
@@ -264,20 +294,38 @@ class Bending:
             raise ValueError(f"one or two bending modes per arm, got {self.modes!r}")
 
     def beam(self, robot) -> tuple[BeamModes, ModalIntegrals]:
-        """The mode shapes and the modal coefficients (``K`` per unit ``EI``) of ``robot``'s arms."""
+        """The mode shapes and the modal coefficients (``K`` per unit ``EI``) of ``robot``'s arms.
+
+        Parameters
+        ----------
+        robot
+            The robot whose arms bend (arm length, inertia, the mass the elbow carries).
+        """
         l = robot.geometry.l
         rho = 3.0 * arm_inertia(robot) / l**3
         modes = clamped_mass_modes(round(tip_mass(robot) / (rho * l), 12), self.modes)
         return modes, modal_integrals(modes, l, rho)
 
     def rigidity(self, robot) -> float:
-        """``EI`` (N·m²) giving ``f_b`` with the hubs held at the workspace centre."""
+        """``EI`` (N·m²) giving ``f_b`` with the hubs held at the workspace centre.
+
+        Parameters
+        ----------
+        robot
+            The robot whose arms bend.
+        """
         _, mi = self.beam(robot)
         f1 = held_bending_frequencies(robot, robot.igm(robot.centre), mi, 1.0)[0]
         return (self.f_b / f1) ** 2
 
     def matrices(self, robot) -> tuple[ModalIntegrals, np.ndarray, np.ndarray]:
-        """``(coefficients, K, D)`` of one arm: stiffness (N/m) and damping (N·s/m), ``r × r``."""
+        """``(coefficients, K, D)`` of one arm: stiffness (N/m) and damping (N·s/m), ``r × r``.
+
+        Parameters
+        ----------
+        robot
+            The robot whose arms bend.
+        """
         _, mi = self.beam(robot)
         K = self.rigidity(robot) * mi.kappa
         return mi, K, 2 * self.zeta / (2 * math.pi * self.f_b) * K
@@ -363,7 +411,13 @@ def free_frequencies(robot, q, bending: Bending, transmission_k: float | None = 
 
 
 def bending_of(config) -> Bending | None:
-    """The ``[plant]`` section's arm bending, or None when ``bending_hz = 0``."""
+    """The ``[plant]`` section's arm bending, or None when ``bending_hz = 0``.
+
+    Parameters
+    ----------
+    config
+        The ``[plant]`` section: ``bending_hz`` (Hz), ``bending_zeta`` and ``bending_modes``.
+    """
     f_b = getattr(config, "bending_hz", 0.0)
     if not f_b:
         return None
@@ -371,7 +425,15 @@ def bending_of(config) -> Bending | None:
 
 
 def piezo_of(config) -> PiezoPatches | None:
-    """The ``[plant]`` section's piezo patches and amplifiers, or None."""
+    """The ``[plant]`` section's piezo patches and amplifiers, or None.
+
+    Parameters
+    ----------
+    config
+        The ``[plant]`` section: ``piezo`` (on or off), ``piezo_k_p`` (N·m/V), ``piezo_x`` (m),
+        ``amplifier_gain`` (V/V), ``amplifier_input`` (±V), ``amplifier_output`` (V) and
+        ``amplifier_hz`` (Hz).
+    """
     if not getattr(config, "piezo", False):
         return None
     lo, hi = config.amplifier_output
@@ -557,7 +619,20 @@ def _modal_system(pp, f0, x, u, dx, n, r, offs):
 
 @kernel(PLANT_DERIV)
 def bending_deriv(pp, x, u, dx):
-    """``ẋ`` of the bending plant (module docstring); ``u = [τ (n), v_in (n)]``, or just ``τ``."""
+    """``ẋ`` of the bending plant (module docstring); ``u = [τ (n), v_in (n)]``, or just ``τ``.
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters (their working memory is written).
+    x : ndarray of float64
+        The state: ``[q, q̇]`` (rad, rad/s), the modal coordinates and rates, then the motor side,
+        the current loop and the accelerometer when present.
+    u : ndarray of float64
+        The input: joint torques (N·m), then the amplifiers' input voltages (V) when there are patches.
+    dx : ndarray of float64
+        Written with ``ẋ``.
+    """
     end = pp.shape[0]
     a0, f0 = int(pp[end - 1]), int(pp[end - 3])
     n, r, m = int(pp[f0 + _B.N]), int(pp[f0 + _B.R]), int(pp[f0 + _B.M])
@@ -604,7 +679,17 @@ def bending_deriv(pp, x, u, dx):
 @kernel(PLANT_SENSE)
 def bending_sense(pp, x, y):
     """The encoders on the motors (the hubs, or the rotors behind a compliant transmission), their
-    true rates, then — when ``y`` has room — the accelerometer's filtered specific force."""
+    true rates, then — when ``y`` has room — the accelerometer's filtered specific force.
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters.
+    x : ndarray of float64
+        The state.
+    y : ndarray of float64
+        Written: encoder positions (rad), rates (rad/s), then the accelerometer's readings (m/s²).
+    """
     end = pp.shape[0]
     f0 = int(pp[end - 3])
     n, r = int(pp[f0 + _B.N]), int(pp[f0 + _B.R])
@@ -627,7 +712,15 @@ def bending_sense(pp, x, y):
 
 @kernel(PLANT_CHECK)
 def bending_check(pp, x):
-    """Robot status of the tip-side configuration (the first n entries)."""
+    """Robot status of the tip-side configuration (the first n entries).
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters.
+    x : ndarray of float64
+        The state; its first n entries are the joint angles, rad.
+    """
     return model.configuration_status(pp, x)
 
 

@@ -123,7 +123,13 @@ class ClampedArm:
 
     def static_field(self, deflection: float) -> np.ndarray:
         """The modal coordinates of the static deflection under a tip force, scaled to a tip deflection
-        of ``deflection`` m: the bench's initial displacement field ``F(t)``."""
+        of ``deflection`` m: the bench's initial displacement field ``F(t)``.
+
+        Parameters
+        ----------
+        deflection : float
+            The tip deflection, m.
+        """
         _, K, _ = self.matrices()
         eta = np.linalg.solve(K, self.tip)
         return eta * deflection / float(self.tip @ eta)
@@ -157,11 +163,23 @@ class ClampedArm:
         return StateSpace(A, B, C, np.zeros((2, 2)))
 
     def discrete(self, Ts: float) -> StateSpace:
-        """The exact zero-order-hold model at period ``Ts`` s (inputs held over each period)."""
+        """The exact zero-order-hold model at period ``Ts`` s (inputs held over each period).
+
+        Parameters
+        ----------
+        Ts : float
+            The sampling period, s.
+        """
         return c2d(self.continuous(), Ts, "zoh")
 
     def initial_state(self, deflection: float) -> np.ndarray:
-        """At rest in the static field of tip deflection ``deflection`` m (amplifier at its bias)."""
+        """At rest in the static field of tip deflection ``deflection`` m (amplifier at its bias).
+
+        Parameters
+        ----------
+        deflection : float
+            The initial tip deflection, m.
+        """
         x = np.zeros(2 * self.r + 2)
         x[:self.r] = self.static_field(deflection)
         return x

@@ -61,7 +61,19 @@ _F = FlexiblePacked
 
 @kernel(PLANT_DERIV)
 def flexible_deriv(pp, x, tau, dx):
-    """``ẋ`` of the two-inertia chains; arm side through the full dynamics under the spring torque."""
+    """``ẋ`` of the two-inertia chains; arm side through the full dynamics under the spring torque.
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters (the robot's, the actuation block, the transmission's).
+    x : ndarray of float64
+        The state ``[q, q̇, θ_m, θ̇_m]`` (rad, rad/s), then the current-loop torques (N·m) if any.
+    tau : ndarray of float64, shape (n,)
+        The commanded motor torques, N·m.
+    dx : ndarray of float64
+        Written with ``ẋ``.
+    """
     n = tau.shape[0]
     end = pp.shape[0]
     a0 = int(pp[end - 1])
@@ -82,7 +94,17 @@ def flexible_deriv(pp, x, tau, dx):
 
 @kernel(PLANT_SENSE)
 def flexible_sense(pp, x, y):
-    """The encoders are on the motors: they see ``θ_m`` (and the oracle ``θ̇_m``)."""
+    """The encoders are on the motors: they see ``θ_m`` (and the oracle ``θ̇_m``).
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters (unused: the reading needs none).
+    x : ndarray of float64
+        The state ``[q, q̇, θ_m, θ̇_m, ...]``.
+    y : ndarray of float64, shape (2n,)
+        Written with ``[θ_m (rad), θ̇_m (rad/s)]``.
+    """
     m = y.shape[0]
     for j in range(m):
         y[j] = x[m + j]
@@ -90,7 +112,15 @@ def flexible_sense(pp, x, y):
 
 @kernel(PLANT_CHECK)
 def flexible_check(pp, x):
-    """Robot status of the arm-side configuration."""
+    """Robot status of the arm-side configuration.
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters.
+    x : ndarray of float64
+        The state; its first n entries are the arm-side joint angles, rad.
+    """
     return model.configuration_status(pp, x)  # the arm-side q, the first n entries
 
 
@@ -110,7 +140,13 @@ class Transmission:
     zeta: float = 0.03
 
     def stiffness(self, robot) -> tuple[float, float]:
-        """``(k, c)``: spring (N·m/rad) and damper (N·m·s/rad) giving ``f_n`` and ``zeta``."""
+        """``(k, c)``: spring (N·m/rad) and damper (N·m·s/rad) giving ``f_n`` and ``zeta``.
+
+        Parameters
+        ----------
+        robot
+            The robot the springs drive (its natural frequency at the workspace centre, per unit ``k``).
+        """
         q = robot.igm(robot.centre)
         w1 = natural_frequencies(robot, q, 1.0)[0] * 2 * math.pi  # ω at k = 1
         k = (2 * math.pi * self.f_n / w1) ** 2
@@ -118,7 +154,13 @@ class Transmission:
 
 
 def arm_side(robot):
-    """The robot seen from its springs: no rotor inertia, no (rotor-side) friction."""
+    """The robot seen from its springs: no rotor inertia, no (rotor-side) friction.
+
+    Parameters
+    ----------
+    robot
+        The robot; a copy with ``I_mot = 0`` and ``f_v = 0`` is returned.
+    """
     return robot.with_dynamics(I_mot=0.0, f_v=0.0)
 
 

@@ -482,7 +482,15 @@ class MujocoPlant:
 
     # -- dynamics --------------------------------------------------------------------------------
     def step(self, tau, nstep: int = 1) -> None:
-        """Apply joint torques ``tau`` (N·m, held) for ``nstep`` MuJoCo timesteps."""
+        """Apply joint torques ``tau`` (N·m, held) for ``nstep`` MuJoCo timesteps.
+
+        Parameters
+        ----------
+        tau : array_like, shape (n,)
+            The joint torques, N·m, written to the actuators' controls.
+        nstep : int, optional
+            MuJoCo timesteps to take.
+        """
         self.data.ctrl[:] = tau
         self._mj.mj_step(self.model, self.data, nstep)
 

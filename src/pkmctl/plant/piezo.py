@@ -189,7 +189,13 @@ class Amplifier:
         return StateSpace([[-wa]], [[wa]], [[self.gain]], [[0.0]])
 
     def packed(self, Ts: float = 0.5e-3) -> np.ndarray:
-        """Parameters of :func:`amplifier_step` (layout :class:`AmplifierPacked`) at period ``Ts`` s."""
+        """Parameters of :func:`amplifier_step` (layout :class:`AmplifierPacked`) at period ``Ts`` s.
+
+        Parameters
+        ----------
+        Ts : float, optional
+            The period over which :func:`amplifier_step` integrates the lag, s.
+        """
         p = np.zeros(len(AmplifierPacked))
         p[AmplifierPacked.GAIN] = self.gain
         p[AmplifierPacked.BIAS] = self.bias
@@ -220,14 +226,36 @@ _A = AmplifierPacked
 
 @njit(inline="always")
 def amplifier_rate(ap, o, state, v_in):
-    """``d/dt`` of the lag state (V/s) under the input ``v_in`` (V); ``ap[o:]`` is the packed block."""
+    """``d/dt`` of the lag state (V/s) under the input ``v_in`` (V); ``ap[o:]`` is the packed block.
+
+    Parameters
+    ----------
+    ap : ndarray of float64
+        A vector holding the amplifier's packed parameters (:class:`AmplifierPacked`).
+    o : int
+        Where they start in ``ap``.
+    state : float
+        The lag state: the output about the bias, V.
+    v_in : float
+        The input voltage, V (clipped to the input range).
+    """
     v = min(max(v_in, -ap[o + _A.V_IN_MAX]), ap[o + _A.V_IN_MAX])
     return ap[o + _A.OMEGA] * (ap[o + _A.GAIN] * v - state)
 
 
 @njit(inline="always")
 def amplifier_output(ap, o, state):
-    """The amplifier's output voltage (V) for its lag state ``state`` (V about the bias)."""
+    """The amplifier's output voltage (V) for its lag state ``state`` (V about the bias).
+
+    Parameters
+    ----------
+    ap : ndarray of float64
+        A vector holding the amplifier's packed parameters (:class:`AmplifierPacked`).
+    o : int
+        Where they start in ``ap``.
+    state : float
+        The lag state: the output about the bias, V.
+    """
     return min(max(ap[o + _A.BIAS] + state, ap[o + _A.V_OUT_MIN]), ap[o + _A.V_OUT_MAX])
 
 

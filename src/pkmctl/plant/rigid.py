@@ -31,7 +31,19 @@ __all__ = ["holding_torque", "ideal_rigid_deriv", "rigid_check", "rigid_deriv", 
 
 @kernel(PLANT_DERIV)
 def rigid_deriv(pp, x, tau, dx):
-    """``ẋ = [q̇, q̈ (, τ̇_a)]`` with ``q̈`` from the robot's full forward dynamics."""
+    """``ẋ = [q̇, q̈ (, τ̇_a)]`` with ``q̈`` from the robot's full forward dynamics.
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters (the robot's, then the actuation block).
+    x : ndarray of float64
+        The state ``[q, q̇]`` (rad, rad/s), then the current-loop torques ``τ_a`` (N·m) if any.
+    tau : ndarray of float64, shape (n,)
+        The commanded joint torques, N·m.
+    dx : ndarray of float64
+        Written with ``ẋ``.
+    """
     n = tau.shape[0]
     end = pp.shape[0]
     a0 = int(pp[end - 1])
@@ -74,19 +86,45 @@ def ideal_rigid_deriv(code: int):
 
 @kernel(PLANT_SENSE)
 def rigid_sense(pp, x, y):
-    """The encoders see the joint angles directly (rigid transmission)."""
+    """The encoders see the joint angles directly (rigid transmission).
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters (unused: the reading needs none).
+    x : ndarray of float64
+        The state ``[q, q̇, ...]``.
+    y : ndarray of float64, shape (2n,)
+        Written with ``[q (rad), q̇ (rad/s)]``.
+    """
     for j in range(y.shape[0]):
         y[j] = x[j]
 
 
 @kernel(PLANT_CHECK)
 def rigid_check(pp, x):
-    """Robot status of the configuration (0 when regular and in the working mode)."""
+    """Robot status of the configuration (0 when regular and in the working mode).
+
+    Parameters
+    ----------
+    pp : ndarray of float64
+        The plant's packed parameters.
+    x : ndarray of float64
+        The state; its first n entries are the joint angles, rad.
+    """
     return model.configuration_status(pp, x)  # reads the arm-side q, the first n entries
 
 
 def holding_torque(robot, q0: np.ndarray) -> np.ndarray:
-    """The joint torques that hold ``robot`` at rest at ``q0`` (against gravity), N·m."""
+    """The joint torques that hold ``robot`` at rest at ``q0`` (against gravity), N·m.
+
+    Parameters
+    ----------
+    robot
+        The robot (its inverse dynamics).
+    q0 : ndarray, shape (n,)
+        The joint angles, rad.
+    """
     n = robot.n_joints
     return robot.inverse_dynamics(np.asarray(q0, dtype=float)[None], np.zeros((1, n)), np.zeros((1, n)))[0]
 

@@ -85,14 +85,28 @@ class Encoder:
 
 @njit(inline="always")
 def start_encoder(enc):
-    """Seed the noise of a run (in the thread that runs it)."""
+    """Seed the noise of a run (in the thread that runs it).
+
+    Parameters
+    ----------
+    enc : ndarray of float64
+        The encoder's packed parameters (:meth:`Encoder.packed`).
+    """
     if enc[_E.NOISE] > 0.0:
         np.random.seed(int(enc[_E.SEED]))  # noqa: NPY002 (Numba's per-thread generator, in compiled code)
 
 
 @njit(inline="always")
 def disturbed(enc, angle):
-    """The angle the encoder's electronics see: noise, then the interpolation error (rad)."""
+    """The angle the encoder's electronics see: noise, then the interpolation error (rad).
+
+    Parameters
+    ----------
+    enc : ndarray of float64
+        The encoder's packed parameters (:meth:`Encoder.packed`).
+    angle : float
+        The true joint-side angle, rad.
+    """
     if enc[_E.NOISE] > 0.0:
         angle += enc[_E.NOISE] * np.random.standard_normal()  # noqa: NPY002 (Numba's generator)
     if enc[_E.INTERP] > 0.0:
@@ -102,7 +116,15 @@ def disturbed(enc, angle):
 
 @njit(inline="always")
 def read_angle(enc, angle):
-    """One encoder reading of a joint-side ``angle`` (rad): error terms, then ``Δ·round(·/Δ)``."""
+    """One encoder reading of a joint-side ``angle`` (rad): error terms, then ``Δ·round(·/Δ)``.
+
+    Parameters
+    ----------
+    enc : ndarray of float64
+        The encoder's packed parameters (:meth:`Encoder.packed`).
+    angle : float
+        The true joint-side angle, rad.
+    """
     angle = disturbed(enc, angle)
     delta = enc[_E.DELTA]
     return delta * math.floor(angle / delta + 0.5) if delta > 0.0 else angle
@@ -110,12 +132,29 @@ def read_angle(enc, angle):
 
 @kernel
 def read_counts(enc, angles, counts):
-    """The counts of each reading of ``angles`` into ``counts``, drawing the noise as the loop does."""
+    """The counts of each reading of ``angles`` into ``counts``, drawing the noise as the loop does.
+
+    Parameters
+    ----------
+    enc : ndarray of float64
+        The encoder's packed parameters (:meth:`Encoder.packed`).
+        Its resolution must be positive (a quantizing encoder).
+    angles : ndarray of float64
+        The true joint-side angles, rad.
+    counts : ndarray
+        Written with the counts (the reading over ``Δ``, rounded), as many as it holds.
+    """
     for i in range(counts.shape[0]):
         counts[i] = math.floor(disturbed(enc, angles[i]) / enc[_E.DELTA] + 0.5)
 
 
 @kernel
 def seed_encoder(enc):
-    """Seed the encoder's noise in this thread, as a simulated run does at its start."""
+    """Seed the encoder's noise in this thread, as a simulated run does at its start.
+
+    Parameters
+    ----------
+    enc : ndarray of float64
+        The encoder's packed parameters (:meth:`Encoder.packed`).
+    """
     start_encoder(enc)

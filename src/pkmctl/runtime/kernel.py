@@ -33,6 +33,13 @@ class StepsType(types.StructRef):
     """Numba type of :class:`Steps`."""
 
     def preprocess_fields(self, fields):
+        """The fields with literal types widened (Numba's hook), so one type serves every binding.
+
+        Parameters
+        ----------
+        fields : sequence of (str, numba type)
+            The structure's field names and types as Numba gives them.
+        """
         return tuple((name, types.unliteral(typ)) for name, typ in fields)
 
 
@@ -55,7 +62,14 @@ def _bind(observer, controller):
 
 
 def bind(observer, controller) -> Steps:
-    """The :class:`Steps` of two compiled components (``OBSERVER_STEP`` and ``CONTROLLER_STEP``)."""
+    """The :class:`Steps` of two compiled components (``OBSERVER_STEP`` and ``CONTROLLER_STEP``).
+
+    Parameters
+    ----------
+    observer, controller
+        The phase's compiled observer and controller; their ``step`` attributes (compiled functions
+        of the signatures ``OBSERVER_STEP`` and ``CONTROLLER_STEP``) are bound.
+    """
     return _bind(observer.step, controller.step)
 
 
@@ -230,7 +244,33 @@ def record_signals(n: int, m: int, observer_width: int, controller_width: int) -
 def stream_record(ring, row, counter, fresh, mode, facts, qm, vhat, tau_cmd, tau_out, ref, wo, ostate, wc,
                   cstate):
     """The period's one fixed record into the telemetry ring (:func:`record_signals`'s layout), or
-    nothing if the ring is off or full (then the drop is counted): stores only."""
+    nothing if the ring is off or full (then the drop is counted): stores only.
+
+    Parameters
+    ----------
+    ring : ndarray of float64
+        The telemetry ring (:mod:`pkmctl.telemetry.ring`).
+    row, counter : int
+        The row of the session's logs; the robot's counter of the sample read.
+    fresh : bool
+        Whether the period had a fresh sample (stored as 1.0 or 0.0).
+    mode : float
+        The supervisor's mode after the period.
+    facts : ndarray, shape (4,)
+        The phase, the wake-up lateness (s), the previous period's compute and I/O times (s).
+    qm, vhat : ndarray, shape (n,)
+        Joint angles (rad) and velocity estimate (rad/s).
+    tau_cmd, tau_out : ndarray, shape (n,)
+        The controller's command and the torque sent (N·m).
+    ref : ndarray, shape (3n + 3m,)
+        The period's reference row: ``q_d`` (rad), ``qdot_d`` (rad/s), then ``X_d`` (the first m of
+        the task part).
+    wo, ostate : int, ndarray
+        How many of the observer's state words to store (the rest of the layout's width is zero); the
+        observer's state.
+    wc, cstate : int, ndarray
+        The same for the controller's state.
+    """
     base = _ring.reserve(ring)
     if base < 0:
         return

@@ -171,7 +171,13 @@ def session_run(session, logs: dict, timing: dict, outcome: str, message: str, t
 
 
 def plain_statistics(stats: dict) -> dict:
-    """Statistics as JSON-able data (numbers, strings, lists, dicts)."""
+    """Statistics as JSON-able data (numbers, strings, lists, dicts).
+
+    Parameters
+    ----------
+    stats : dict
+        The statistics; values JSON cannot hold are turned into their ``str``.
+    """
     import json
 
     return json.loads(json.dumps(stats, default=str))
@@ -179,7 +185,15 @@ def plain_statistics(stats: dict) -> dict:
 
 def finite_torques(logs: dict, n: int) -> dict:
     """The logs with non-finite values kept as 0 and flagged (:func:`pkmctl.run.finite_signals`): the
-    command and the torque sent checked apart, then joined again as ``tau_all``."""
+    command and the torque sent checked apart, then joined again as ``tau_all``.
+
+    Parameters
+    ----------
+    logs : dict
+        The session's logs; ``tau_all`` (shape (N, 2n)) holds the command then the torque sent (N·m).
+    n : int
+        Joints: the width of each half of ``tau_all``.
+    """
     from pkmctl.run import finite_signals
 
     tau = logs["tau_all"]

@@ -70,7 +70,19 @@ def timing_summary(
 
 
 def timing_figure(lateness: np.ndarray, compute: np.ndarray, io: np.ndarray, period: float, path, title: str):
-    """Histograms of lateness, compute and I/O times (µs, log counts) with their p99.9; PNG files."""
+    """Histograms of lateness, compute and I/O times (µs, log counts) with their p99.9; PNG files.
+
+    Parameters
+    ----------
+    lateness, compute, io : ndarray
+        Per period: the wake-up lateness, the compute time and the I/O time, s.
+    period : float
+        The control period, s (shown in the title, µs).
+    path : str or Path
+        Where the figure is saved (:func:`pkmctl.plotting.save_figure`).
+    title : str
+        The figure's title, before the period.
+    """
     from pkmctl.plotting import save_figure, subplots
 
     fig, axes = subplots(1, 3, figsize=(13, 3.8))

@@ -92,7 +92,15 @@ def field_name(text: str, prefix: str = "c") -> str:
 
 
 def msgdef(definition: str, uses: tuple[str, ...]) -> str:
-    """The ``ros2msg`` schema text: ``definition``, then each type it ``uses`` in its own block."""
+    """The ``ros2msg`` schema text: ``definition``, then each type it ``uses`` in its own block.
+
+    Parameters
+    ----------
+    definition : str
+        The message's own ``ros2msg`` fields.
+    uses : tuple of str
+        The types it refers to (keys of :data:`DEPENDENCIES`, e.g. ``std_msgs/Header``), in order.
+    """
     text = definition
     for name in uses:
         text += f"{SEPARATOR}\nMSG: {name}\n{DEPENDENCIES[name]}"
@@ -135,7 +143,13 @@ class Layout:
         return len(self.template)
 
     def empty(self, n: int) -> np.ndarray:
-        """``n`` messages of the template, to fill: a structured array of :attr:`dtype`."""
+        """``n`` messages of the template, to fill: a structured array of :attr:`dtype`.
+
+        Parameters
+        ----------
+        n : int
+            How many messages.
+        """
         out = np.empty(n, dtype=self.dtype)
         out.view(np.uint8).reshape(n, self.size)[:] = np.frombuffer(self.template, np.uint8)
         return out
@@ -160,12 +174,24 @@ class Layout:
 
     def check(self, payloads: np.ndarray) -> bool:
         """Whether every message of ``payloads`` (``(N, size)`` uint8) has this layout's fixed bytes
-        (names, counts, alignment): the messages are the ones this layout describes."""
+        (names, counts, alignment): the messages are the ones this layout describes.
+
+        Parameters
+        ----------
+        payloads : ndarray of uint8, shape (N, size)
+            The messages' bytes, one row each.
+        """
         fixed = np.frombuffer(self.template, np.uint8)[self._fixed]
         return bool(payloads.shape[1] == self.size and np.all(payloads[:, self._fixed] == fixed))
 
     def decode(self, payloads: np.ndarray) -> np.ndarray:
-        """The messages ``payloads`` (``(N, size)`` uint8, contiguous) as a structured array."""
+        """The messages ``payloads`` (``(N, size)`` uint8, contiguous) as a structured array.
+
+        Parameters
+        ----------
+        payloads : ndarray of uint8, shape (N, size)
+            The messages' bytes, one row each (made contiguous if they are not).
+        """
         return np.ascontiguousarray(payloads).view(self.dtype).reshape(-1)
 
 

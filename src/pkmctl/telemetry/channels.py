@@ -124,7 +124,15 @@ class ChannelPlan:
     units: str
 
     def fill(self, signals: dict, stamps: np.ndarray):
-        """The writer's ``fill(out, i0, i1)`` for this channel's messages of rows ``i0:i1``."""
+        """The writer's ``fill(out, i0, i1)`` for this channel's messages of rows ``i0:i1``.
+
+        Parameters
+        ----------
+        signals : dict of str to ndarray
+            The log's arrays, one row per sample (the ones named in :attr:`parts` are read).
+        stamps : ndarray of int64
+            Each sample's stamp, ns (:func:`log_times`).
+        """
 
         def fill(out, i0, i1):
             msg = out.view(self.layout.dtype)[:, 0]
@@ -280,7 +288,15 @@ def _units(parts: tuple, units: dict) -> str:
 
 
 def manifest(plans: list[ChannelPlan], signals: dict) -> list[dict]:
-    """Where each array went: name, dtype, shape, topic (None for an array of no column), fields."""
+    """Where each array went: name, dtype, shape, topic (None for an array of no column), fields.
+
+    Parameters
+    ----------
+    plans : list of ChannelPlan
+        The log's channels (:func:`plan`).
+    signals : dict of str to ndarray
+        The log's arrays, every one listed.
+    """
     where = {name: (p.topic, list(fields)) for p in plans for name, fields in p.parts}
     return [
         {
@@ -330,6 +346,18 @@ def log_messages(signals: dict, meta: dict, kind: str, times: np.ndarray) -> lis
     A Run's supervisor: each change of ``supervisor_mode`` and the trip latched (its words, joint,
     value and limit; in simulation's monitor mode, the trip it would have made); a robot's log: its
     events (enable, faults, brakes, link down).
+
+    Parameters
+    ----------
+    signals : dict of str to ndarray
+        The log's arrays (``supervisor_mode`` of a Run's).
+    meta : dict
+        Its metadata (the trip and ``safety`` of a Run's; ``statistics`` events and ``period_s`` of a
+        robot's).
+    kind : str
+        ``run`` or ``robot``.
+    times : ndarray of int64
+        Each sample's log time, ns (:func:`log_times`).
     """
     out = []
     if kind == "robot":

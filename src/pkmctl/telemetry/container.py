@@ -126,7 +126,17 @@ class McapWriter:
         return start, len(data)
 
     def schema(self, name: str, encoding: str, data: bytes) -> int:
-        """Register a schema; its id."""
+        """Register a schema; its id.
+
+        Parameters
+        ----------
+        name : str
+            The schema's name (``sensor_msgs/msg/JointState``).
+        encoding : str
+            Its encoding (``ros2msg``).
+        data : bytes
+            Its text.
+        """
         from mcap.records import Schema
 
         sid = len(self.schemas) + 1
@@ -135,7 +145,19 @@ class McapWriter:
         return sid
 
     def channel(self, topic: str, encoding: str, schema_id: int, metadata: dict | None = None) -> int:
-        """Register a channel; its id."""
+        """Register a channel; its id.
+
+        Parameters
+        ----------
+        topic : str
+            The channel's topic.
+        encoding : str
+            Its messages' encoding (``cdr``).
+        schema_id : int
+            Its schema (:meth:`schema`'s id).
+        metadata : dict of str to str, optional
+            The channel's metadata (units, fields).
+        """
         from mcap.records import Channel
 
         cid = len(self.channels) + 1
@@ -147,14 +169,34 @@ class McapWriter:
         return cid
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
-        """A Metadata record (strings to strings)."""
+        """A Metadata record (strings to strings).
+
+        Parameters
+        ----------
+        name : str
+            The record's name.
+        values : dict of str to str
+            Its entries.
+        """
         from mcap.records import Metadata, MetadataIndex
 
         start, length = self._record(Metadata(name=name, metadata=values))
         self.metadata_indexes.append(MetadataIndex(offset=start, length=length, name=name))
 
     def attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0) -> None:
-        """An Attachment record (a file carried along: the scenario, the metadata as JSON)."""
+        """An Attachment record (a file carried along: the scenario, the metadata as JSON).
+
+        Parameters
+        ----------
+        name : str
+            The file's name.
+        media_type : str
+            Its media type (``application/json``).
+        data : bytes
+            Its content.
+        log_time : int, optional
+            Its creation and log time, ns.
+        """
         from mcap.records import Attachment, AttachmentIndex
 
         start, length = self._record(

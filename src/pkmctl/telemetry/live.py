@@ -455,7 +455,13 @@ def _pump(ring: ringbuf.Ring, context, stop: dict, parent: int, stats: dict) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m pkmctl.telemetry.live --ring NAME --host HOST --port PORT --rate HZ`` (:func:`serve`)."""
+    """``python -m pkmctl.telemetry.live --ring NAME --host HOST --port PORT --rate HZ`` (:func:`serve`).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line's arguments (default: ``sys.argv[1:]``).
+    """
     parser = argparse.ArgumentParser(prog="python -m pkmctl.telemetry.live", description=main.__doc__)
     parser.add_argument("--ring", required=True)
     parser.add_argument("--host", default="127.0.0.1")

@@ -63,7 +63,19 @@ DEFAULT_CAPACITY = 1 << 13
 
 @intrinsic
 def store_word(typingctx, arr, idx, val):
-    """``arr[idx] = val`` as the int64 bit pattern, an atomic release store (``arr``: 1-D float64)."""
+    """``arr[idx] = val`` as the int64 bit pattern, an atomic release store (``arr``: 1-D float64).
+
+    Parameters
+    ----------
+    typingctx : numba typing context
+        Given by Numba (``@intrinsic``); compiled callers pass only the others.
+    arr : ndarray of float64, 1-D
+        The ring.
+    idx : int
+        The word's index.
+    val : int
+        The value, cast to int64.
+    """
     if not (isinstance(arr, types.Array) and arr.dtype == types.float64):
         return None
 
@@ -81,7 +93,17 @@ def store_word(typingctx, arr, idx, val):
 
 @intrinsic
 def load_word(typingctx, arr, idx):
-    """``arr[idx]`` as the int64 bit pattern, an atomic acquire load (``arr``: 1-D float64)."""
+    """``arr[idx]`` as the int64 bit pattern, an atomic acquire load (``arr``: 1-D float64).
+
+    Parameters
+    ----------
+    typingctx : numba typing context
+        Given by Numba (``@intrinsic``); compiled callers pass only the others.
+    arr : ndarray of float64, 1-D
+        The ring.
+    idx : int
+        The word's index.
+    """
     if not (isinstance(arr, types.Array) and arr.dtype == types.float64):
         return None
 
