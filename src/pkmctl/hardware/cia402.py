@@ -580,7 +580,13 @@ def permille_to_torque(permille: int, drive: DriveConfig) -> float:
 
 
 def wrap_int32(counts: int) -> int:
-    """Counts as the int32 the drive reports in 0x6064 (two's complement wrap)."""
+    """Counts as the int32 the drive reports in 0x6064 (two's complement wrap).
+
+    Parameters
+    ----------
+    counts : int
+        The position, counts (any integer).
+    """
     return (counts - INT32_MIN) % 2**32 + INT32_MIN
 
 

@@ -67,7 +67,14 @@ class VirtualDrive:
         return self.state is State.OPERATION_ENABLED
 
     def command(self, controlword: int) -> State:
-        """Apply one period's controlword; returns the new state."""
+        """Apply one period's controlword; returns the new state.
+
+        Parameters
+        ----------
+        controlword : int
+            The CiA 402 controlword (object 0x6040); its transition is read against the previous one
+            (a fault reset needs a rising edge of bit 7).
+        """
         row = command_transition(self.state, int(controlword), self.previous)
         if row is not None:
             self.state = row.target
@@ -77,7 +84,13 @@ class VirtualDrive:
         return self.state
 
     def fault(self, code: int) -> None:
-        """Go to *fault* (torque off) with an error code (0x603F), until a fault reset."""
+        """Go to *fault* (torque off) with an error code (0x603F), until a fault reset.
+
+        Parameters
+        ----------
+        code : int
+            The error code the drive reports in 0x603F.
+        """
         self.state = State.FAULT
         self.fault_code = int(code)
 

@@ -448,7 +448,16 @@ class EtherCATRobot(HardwareInterface):
 
     def on_error(self, call: str, error: BaseException) -> None:
         """A failed configuration closes the bus; a failed enabling brings every drive back to *switch
-        on disabled* (best effort: the enabling's error is the one raised)."""
+        on disabled* (best effort: the enabling's error is the one raised).
+
+        Parameters
+        ----------
+        call : str
+            The callback that raised: ``"configure"``, ``"activate"``, ``"read"``, ``"write"``,
+            ``"deactivate"`` or ``"close"``.
+        error : BaseException
+            What it raised.
+        """
         if call == "configure":
             self._image = None
             self._bus.close()

@@ -59,19 +59,59 @@ class Bus(Protocol):
         """Open the network, scan it, bring every slave to PRE-OP; return the number of slaves."""
 
     def slave_name(self, slave: int) -> str:
-        """The name a slave reports (0-based position)."""
+        """The name a slave reports (0-based position).
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        """
 
     def sdo_read(self, slave: int, index: int, subindex: int) -> bytes:
-        """Upload one object; raise SdoAbortError or HardwareError."""
+        """Upload one object; raise SdoAbortError or HardwareError.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        index, subindex : int
+            The object's index and subindex in the slave's object dictionary.
+        """
 
     def sdo_write(self, slave: int, index: int, subindex: int, data: bytes) -> None:
-        """Download one object; raise SdoAbortError or HardwareError."""
+        """Download one object; raise SdoAbortError or HardwareError.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        index, subindex : int
+            The object's index and subindex in the slave's object dictionary.
+        data : bytes
+            The object's value, little-endian.
+        """
 
     def start(self, period_ns: int, outputs: Sequence[bytes], input_sizes: Sequence[int]) -> ProcessImage:
-        """Map the process data, start DC at ``period_ns``, go SAFE-OP then OP sending ``outputs``."""
+        """Map the process data, start DC at ``period_ns``, go SAFE-OP then OP sending ``outputs``.
+
+        Parameters
+        ----------
+        period_ns : int
+            The cycle (SYNC0) period, ns.
+        outputs : sequence of bytes
+            Each slave's initial RxPDO (master → slave), in bus order, sent from SAFE-OP on.
+        input_sizes : sequence of int
+            The size each slave's TxPDO must have, bytes (checked against the mapping).
+        """
 
     def ensure_operational(self, image: ProcessImage) -> None:
-        """Bring slaves that dropped out of OP back to OP (acknowledging errors)."""
+        """Bring slaves that dropped out of OP back to OP (acknowledging errors).
+
+        Parameters
+        ----------
+        image : ProcessImage
+            The process image :meth:`start` returned.
+        """
 
     def close(self) -> None:
         """Request INIT and release the network; safe to call twice."""
@@ -175,11 +215,25 @@ class SimulatedImage:
         return self._dc_time if self._dc else None
 
     def lose_frames(self, n: int = 1) -> None:
-        """The next ``n`` frames are lost: no drive sees them, ``receive()`` returns −1."""
+        """The next ``n`` frames are lost: no drive sees them, ``receive()`` returns −1.
+
+        Parameters
+        ----------
+        n : int, optional
+            How many frames (added to those still to lose).
+        """
         self._lose += n
 
     def miss(self, slave: int, n: int = 1) -> None:
-        """Slave ``slave`` does not process the next ``n`` frames: the working counter is 3 short."""
+        """Slave ``slave`` does not process the next ``n`` frames: the working counter is 3 short.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        n : int, optional
+            How many frames (added to those it still misses).
+        """
         self._miss[slave] = self._miss.get(slave, 0) + n
 
 
@@ -210,25 +264,59 @@ class SimulatedBus:
         return len(self.drives)
 
     def slave_name(self, slave: int) -> str:
-        """The drive's name."""
+        """The drive's name.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        """
         return self.drives[slave].name
 
     def sdo_read(self, slave: int, index: int, subindex: int) -> bytes:
-        """The drive's :meth:`~SimulatedDrive.sdo_read`, aborts tagged with the slave."""
+        """The drive's :meth:`~SimulatedDrive.sdo_read`, aborts tagged with the slave.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        index, subindex : int
+            The object's index and subindex in the slave's object dictionary.
+        """
         try:
             return self.drives[slave].sdo_read(index, subindex)
         except SdoAbortError as exc:
             raise SdoAbortError(index, subindex, exc.abort_code, slave) from None
 
     def sdo_write(self, slave: int, index: int, subindex: int, data: bytes) -> None:
-        """The drive's :meth:`~SimulatedDrive.sdo_write`, aborts tagged with the slave."""
+        """The drive's :meth:`~SimulatedDrive.sdo_write`, aborts tagged with the slave.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        index, subindex : int
+            The object's index and subindex in the slave's object dictionary.
+        data : bytes
+            The object's value, little-endian.
+        """
         try:
             self.drives[slave].sdo_write(index, subindex, bytes(data))
         except SdoAbortError as exc:
             raise SdoAbortError(index, subindex, exc.abort_code, slave) from None
 
     def start(self, period_ns: int, outputs: Sequence[bytes], input_sizes: Sequence[int]) -> SimulatedImage:
-        """A :class:`SimulatedImage` sized by the drives' mappings, checked against the robot's."""
+        """A :class:`SimulatedImage` sized by the drives' mappings, checked against the robot's.
+
+        Parameters
+        ----------
+        period_ns : int
+            The cycle (SYNC0) period, ns.
+        outputs : sequence of bytes
+            Each slave's initial RxPDO (master → slave), in bus order, sent from SAFE-OP on.
+        input_sizes : sequence of int
+            The size each slave's TxPDO must have, bytes (checked against the mapping).
+        """
         image = SimulatedImage(self.drives, period_ns, self.latency, self.dc)
         check_sizes([len(b) for b in image.inputs], [len(b) for b in image.outputs],
                     [len(b) for b in outputs], input_sizes)
@@ -238,7 +326,13 @@ class SimulatedBus:
         return image
 
     def ensure_operational(self, image: ProcessImage) -> None:
-        """Nothing to do: simulated slaves do not leave OP."""
+        """Nothing to do: simulated slaves do not leave OP.
+
+        Parameters
+        ----------
+        image : ProcessImage
+            The process image :meth:`start` returned.
+        """
 
     def close(self) -> None:
         """Mark the bus closed."""

@@ -89,7 +89,15 @@ class DriveConfig:
 
 
 def counts_to_joint(counts: np.ndarray, drives: list[DriveConfig]) -> np.ndarray:
-    """Joint angles (rad) of encoder ``counts`` through each drive's :class:`DriveConfig`."""
+    """Joint angles (rad) of encoder ``counts`` through each drive's :class:`DriveConfig`.
+
+    Parameters
+    ----------
+    counts : ndarray of int64, shape (n,)
+        Each motor's encoder counts.
+    drives : list of DriveConfig
+        Each motor's drive (direction, offset, joint angle of one count), as many as ``counts``.
+    """
     return np.array([d.direction * (int(c) - d.offset) * d.joint_per_count for c, d in zip(counts, drives,
                                                                                             strict=True)])
 

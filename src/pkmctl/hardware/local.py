@@ -198,13 +198,25 @@ class LocalRobot(SimulatedRobot):
         seed_encoder(self._encoder)
 
     def on_read(self, feedback: Feedback) -> bool:
-        """The encoder counts of the plant now (always fresh)."""
+        """The encoder counts of the plant now (always fresh).
+
+        Parameters
+        ----------
+        feedback : Feedback
+            Filled in place (its ``counts``), then published.
+        """
         self.plant.sense(self.plant.params, self._x, self._y)
         read_counts(self._encoder, self._y, feedback.counts)
         return self._publish(feedback)
 
     def on_write(self, torque: np.ndarray) -> None:
-        """Apply ``torque`` (joint N·m) after the delay and step the plant over one period."""
+        """Apply ``torque`` (joint N·m) after the delay and step the plant over one period.
+
+        Parameters
+        ----------
+        torque : ndarray, shape (n_joints,)
+            Joint-side torques, N·m.
+        """
         from pkmctl.loop import step_plant
 
         applied = self._actuate(torque)

@@ -101,14 +101,26 @@ class MujocoRobot(SimulatedRobot):
         seed_encoder(self._encoder)
 
     def on_read(self, feedback) -> bool:
-        """The encoder counts of MuJoCo's joint angles now (always fresh)."""
+        """The encoder counts of MuJoCo's joint angles now (always fresh).
+
+        Parameters
+        ----------
+        feedback : Feedback
+            Filled in place (its ``counts``), then published.
+        """
         from pkmctl.plant.sensors import read_counts
 
         read_counts(self._encoder, np.ascontiguousarray(self.plant.q), feedback.counts)
         return self._publish(feedback)
 
     def on_write(self, torque: np.ndarray) -> None:
-        """Apply ``torque`` (joint N·m) after the delay and step MuJoCo over one period."""
+        """Apply ``torque`` (joint N·m) after the delay and step MuJoCo over one period.
+
+        Parameters
+        ----------
+        torque : ndarray, shape (n_joints,)
+            Joint-side torques, N·m.
+        """
         from pkmctl.robots import model
 
         applied = self._actuate(torque)

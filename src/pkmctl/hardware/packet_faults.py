@@ -90,7 +90,17 @@ class FaultInjector:
                                     0)
 
     def push(self, data: bytes, address, now: int) -> None:
-        """Submit one packet for ``address`` at time ``now`` (ns)."""
+        """Submit one packet for ``address`` at time ``now`` (ns).
+
+        Parameters
+        ----------
+        data : bytes
+            The packet.
+        address
+            Where it goes (a socket address), handed back with it by :meth:`due`.
+        now : int
+            The time it is pushed, ns (monotonic clock).
+        """
         c, cfg = self.counts, self.config
         c["packets"] += 1
         r = self._rng.random(4)
@@ -122,7 +132,13 @@ class FaultInjector:
             self._held = None
 
     def due(self, now: int) -> list:
-        """The packets to deliver at ``now`` (ns), in order, as ``(data, address)``."""
+        """The packets to deliver at ``now`` (ns), in order, as ``(data, address)``.
+
+        Parameters
+        ----------
+        now : int
+            The time, ns (the clock of :meth:`push`).
+        """
         if self._held is not None and now - self._held[0] > self._hold_ns:
             self._queue.extend(self._held[1])
             self._held = None

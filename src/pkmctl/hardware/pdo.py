@@ -137,27 +137,63 @@ class PdoMapping:
         return self.tx_struct.size
 
     def rx_slot(self, index: int) -> int | None:
-        """Position of object ``index`` in the RxPDO (None: not mapped)."""
+        """Position of object ``index`` in the RxPDO (None: not mapped).
+
+        Parameters
+        ----------
+        index : int
+            The object's index (``0x6040``).
+        """
         return _slot(self.rx, index)
 
     def tx_slot(self, index: int) -> int | None:
-        """Position of object ``index`` in the TxPDO (None: not mapped)."""
+        """Position of object ``index`` in the TxPDO (None: not mapped).
+
+        Parameters
+        ----------
+        index : int
+            The object's index (``0x6040``).
+        """
         return _slot(self.tx, index)
 
     def pack_rx(self, values: Mapping[int, int]) -> bytes:
-        """RxPDO bytes from ``{index: value}``; objects not given are 0."""
+        """RxPDO bytes from ``{index: value}``; objects not given are 0.
+
+        Parameters
+        ----------
+        values : mapping of int to int
+            Each mapped object's value, by index (raw integers, in the object's own unit).
+        """
         return self.rx_struct.pack(*(values.get(e.index, 0) for e in self.rx))
 
     def unpack_rx(self, data: bytes) -> dict[int, int]:
-        """``{index: value}`` of RxPDO bytes."""
+        """``{index: value}`` of RxPDO bytes.
+
+        Parameters
+        ----------
+        data : bytes
+            One RxPDO, exactly the mapping's size.
+        """
         return dict(zip((e.index for e in self.rx), self.rx_struct.unpack(data), strict=True))
 
     def pack_tx(self, values: Mapping[int, int]) -> bytes:
-        """TxPDO bytes from ``{index: value}``; objects not given are 0."""
+        """TxPDO bytes from ``{index: value}``; objects not given are 0.
+
+        Parameters
+        ----------
+        values : mapping of int to int
+            Each mapped object's value, by index (raw integers, in the object's own unit).
+        """
         return self.tx_struct.pack(*(values.get(e.index, 0) for e in self.tx))
 
     def unpack_tx(self, data: bytes) -> dict[int, int]:
-        """``{index: value}`` of TxPDO bytes."""
+        """``{index: value}`` of TxPDO bytes.
+
+        Parameters
+        ----------
+        data : bytes
+            One TxPDO, exactly the mapping's size.
+        """
         return dict(zip((e.index for e in self.tx), self.tx_struct.unpack(data), strict=True))
 
     def mapping_values(self) -> tuple[tuple[int, ...], tuple[int, ...]]:

@@ -80,31 +80,44 @@ class ShmLayout:
 
     @property
     def header(self) -> int:
+        """Offset of the header, bytes (0; 64 bytes long)."""
         return 0
 
     @property
     def feedback(self) -> int:
+        """Offset of the feedback block, bytes (right after the 64-byte header)."""
         return 64
 
     @property
     def feedback_size(self) -> int:
+        """Bytes of the feedback block: sequence, counter, timestamp, 3n words, fault code."""
         return 8 * (4 + 3 * self.n)
 
     @property
     def command(self) -> int:
+        """Offset of the command block, bytes (after the feedback block)."""
         return self.feedback + self.feedback_size
 
     @property
     def command_size(self) -> int:
+        """Bytes of the command block: sequence, counter, timestamp, pid, 2n words."""
         return 8 * (4 + 2 * self.n)
 
     @property
     def size(self) -> int:
+        """Bytes of the whole block."""
         return self.command + self.command_size
 
     def feedback_arrays(self, buf) -> dict[str, np.ndarray]:
         """Views of the feedback block in ``buf``: ``head`` (seq, counter, t_ns) int64, ``counts``,
-        ``status`` int64 (n), ``torque`` float64 (n), ``fault`` int64 (1)."""
+        ``status`` int64 (n), ``torque`` float64 (n), ``fault`` int64 (1).
+
+        Parameters
+        ----------
+        buf : buffer
+            The shared-memory block (``SharedMemory.buf``), at least :attr:`size` bytes; the views
+            share its memory.
+        """
         n, o = self.n, self.feedback
         return {"head": np.ndarray(3, np.int64, buf, o), "counts": np.ndarray(n, np.int64, buf, o + 24),
                 "status": np.ndarray(n, np.int64, buf, o + 24 + 8 * n),
@@ -113,20 +126,48 @@ class ShmLayout:
 
     def command_arrays(self, buf) -> dict[str, np.ndarray]:
         """Views of the command block: ``head`` (seq, counter, t_ns, pid) int64, ``control`` int64
-        (n), ``torque`` float64 (n)."""
+        (n), ``torque`` float64 (n).
+
+        Parameters
+        ----------
+        buf : buffer
+            The shared-memory block (``SharedMemory.buf``), at least :attr:`size` bytes; the views
+            share its memory.
+        """
         n, o = self.n, self.command
         return {"head": np.ndarray(4, np.int64, buf, o), "control": np.ndarray(n, np.int64, buf, o + 32),
                 "torque": np.ndarray(n, np.float64, buf, o + 32 + 8 * n)}
 
     def write_header(self, buf, period_ns: int, counts_per_rev: int, gear_ratio: float, kind: str = "",
                      robot_hash: str = "") -> None:
-        """Write the header (the robot does, once)."""
+        """Write the header (the robot does, once).
+
+        Parameters
+        ----------
+        buf : buffer
+            The shared-memory block (``SharedMemory.buf``), at least :attr:`size` bytes.
+        period_ns : int
+            The robot's period, ns.
+        counts_per_rev : int
+            Encoder counts per motor revolution.
+        gear_ratio : float
+            Motor revolutions per joint revolution.
+        kind, robot_hash : str, optional
+            The robot's identity (:func:`robot_identity`): its kind and the hash of its ``[robot]``
+            section, 16 ASCII bytes each at most.
+        """
         _HEADER.pack_into(buf, 0, MAGIC_SHM, VERSION, self.n, period_ns, counts_per_rev, gear_ratio,
                           identity_bytes(kind), identity_bytes(robot_hash))
 
     @staticmethod
     def read_header(buf) -> dict:
-        """The header of a block; raises ProtocolError if it is not a pkmctl robot of this version."""
+        """The header of a block; raises ProtocolError if it is not a pkmctl robot of this version.
+
+        Parameters
+        ----------
+        buf : buffer
+            The shared-memory block (``SharedMemory.buf``).
+        """
         if len(buf) < _HEADER.size:
             raise ProtocolError("the shared-memory block is too small to be a pkmctl robot")
         magic, version = struct.unpack_from("<IH", buf, 0)
@@ -142,12 +183,24 @@ class ShmLayout:
 
 
 def identity_bytes(text: str) -> bytes:
-    """``text`` as the identity's fixed 16 ASCII bytes (zero-padded, cut at 16)."""
+    """``text`` as the identity's fixed 16 ASCII bytes (zero-padded, cut at 16).
+
+    Parameters
+    ----------
+    text : str
+        The identity field (non-ASCII characters become ``?``).
+    """
     return str(text).encode("ascii", "replace")[:IDENTITY_TEXT].ljust(IDENTITY_TEXT, b"\0")
 
 
 def identity_text(data: bytes) -> str:
-    """The text of an identity field (:func:`identity_bytes` read back)."""
+    """The text of an identity field (:func:`identity_bytes` read back).
+
+    Parameters
+    ----------
+    data : bytes
+        The field's 16 bytes.
+    """
     return bytes(data).rstrip(b"\0").decode("ascii", "replace")
 
 
@@ -169,19 +222,43 @@ def robot_identity(scenario) -> dict:
 
 
 def shm_lock_path(name: str) -> str:
-    """The lock file a controller holds while it drives the robot ``name``."""
+    """The lock file a controller holds while it drives the robot ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The robot's shared-memory block name.
+    """
     return f"/dev/shm/{name}.pkmctl-lock"
 
 
 def seqlock_write(head: np.ndarray, write) -> None:
-    """Write a block under its sequence lock: ``head[0]`` odd, ``write()``, ``head[0]`` even."""
+    """Write a block under its sequence lock: ``head[0]`` odd, ``write()``, ``head[0]`` even.
+
+    Parameters
+    ----------
+    head : ndarray of int64
+        The block's head; ``head[0]`` is its sequence.
+    write : callable
+        Writes the block, no arguments.
+    """
     head[0] += 1
     write()
     head[0] += 1
 
 
 def seqlock_read(head: np.ndarray, read, retries: int = 100):
-    """Read a block consistently: ``read()`` between two equal, even sequences; None if it never settles."""
+    """Read a block consistently: ``read()`` between two equal, even sequences; None if it never settles.
+
+    Parameters
+    ----------
+    head : ndarray of int64
+        The block's head; ``head[0]`` is its sequence.
+    read : callable
+        Copies the block, no arguments; its value is returned.
+    retries : int, optional
+        Attempts before giving up.
+    """
     for _ in range(retries):
         s1 = int(head[0])
         if s1 & 1:
@@ -240,7 +317,13 @@ def _payload_format(kind: PacketType, n: int) -> str:
 
 
 def pack(packet: Packet) -> bytes:
-    """The bytes of ``packet`` (header, payload, CRC-32)."""
+    """The bytes of ``packet`` (header, payload, CRC-32).
+
+    Parameters
+    ----------
+    packet : Packet
+        The packet (a reject's reason is cut at 400 UTF-8 bytes).
+    """
     head = _UDP_HEAD.pack(MAGIC_UDP, VERSION, int(packet.kind), packet.n, packet.seq & 0xFFFFFFFF,
                           packet.counter, packet.t_send_ns, packet.t_echo_ns)
     if packet.kind == PacketType.REJECT:
@@ -255,7 +338,15 @@ def pack(packet: Packet) -> bytes:
 
 
 def unpack(data: bytes, n: int | None = None) -> Packet:
-    """Read a packet; raises ProtocolError naming what is wrong (size, magic, version, joints, CRC)."""
+    """Read a packet; raises ProtocolError naming what is wrong (size, magic, version, joints, CRC).
+
+    Parameters
+    ----------
+    data : bytes
+        The datagram.
+    n : int, optional
+        The joints expected (None: any).
+    """
     if len(data) < _UDP_HEAD.size + _CRC.size:
         raise ProtocolError(f"packet too short ({len(data)} bytes)")
     if zlib.crc32(data[:-_CRC.size]) != _CRC.unpack_from(data, len(data) - _CRC.size)[0]:

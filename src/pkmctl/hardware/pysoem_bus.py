@@ -46,7 +46,13 @@ _ESM_NAMES = {1: "INIT", 2: "PRE-OP", 3: "BOOT", 4: "SAFE-OP", 8: "OP"}
 
 
 def esm_label(state: int) -> str:
-    """Name of an EtherCAT state as SOEM reports it (low nibble; bit 4 = error flag)."""
+    """Name of an EtherCAT state as SOEM reports it (low nibble; bit 4 = error flag).
+
+    Parameters
+    ----------
+    state : int
+        The state as SOEM gives it (``slave.state``).
+    """
     name = _ESM_NAMES.get(state & 0x0F, f"state 0x{state & 0x0F:X}")
     return name + ("+ERROR" if state & 0x10 else "")
 
@@ -157,16 +163,40 @@ class PysoemBus:
 
     def slave_name(self, slave: int) -> str:
         """The name in the slave's own SII (SOEM gives a slave of the same identity as an earlier one
-        that one's name)."""
+        that one's name).
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        """
         return self._names[slave] if slave < len(self._names) else self._master.slaves[slave].name
 
     # ---- SDO
     def sdo_read(self, slave: int, index: int, subindex: int) -> bytes:
-        """``slaves[i].sdo_read(index, subindex)``, tried again when no answer came."""
+        """``slaves[i].sdo_read(index, subindex)``, tried again when no answer came.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        index, subindex : int
+            The object's index and subindex in the slave's object dictionary.
+        """
         return self._sdo(slave, index, subindex, lambda s: s.sdo_read(index, subindex))
 
     def sdo_write(self, slave: int, index: int, subindex: int, data: bytes) -> None:
-        """``slaves[i].sdo_write(index, subindex, data)``, tried again when no answer came."""
+        """``slaves[i].sdo_write(index, subindex, data)``, tried again when no answer came.
+
+        Parameters
+        ----------
+        slave : int
+            The slave's position on the bus, 0-based.
+        index, subindex : int
+            The object's index and subindex in the slave's object dictionary.
+        data : bytes
+            The object's value, little-endian.
+        """
         self._sdo(slave, index, subindex, lambda s: s.sdo_write(index, subindex, bytes(data)))
 
     def _sdo(self, slave: int, index: int, subindex: int, call):
@@ -187,7 +217,17 @@ class PysoemBus:
 
     # ---- start
     def start(self, period_ns: int, outputs: Sequence[bytes], input_sizes: Sequence[int]) -> PysoemImage:
-        """``config_dc()``, ``dc_sync()`` per slave, ``config_map()``, SAFE-OP, outputs, OP."""
+        """``config_dc()``, ``dc_sync()`` per slave, ``config_map()``, SAFE-OP, outputs, OP.
+
+        Parameters
+        ----------
+        period_ns : int
+            The cycle (SYNC0) period, ns.
+        outputs : sequence of bytes
+            Each slave's initial RxPDO (master → slave), in bus order, sent from SAFE-OP on.
+        input_sizes : sequence of int
+            The size each slave's TxPDO must have, bytes (checked against the mapping).
+        """
         master, pysoem = self._master, self._pysoem
         self._dc = bool(master.config_dc())
         if self._dc:
@@ -218,7 +258,13 @@ class PysoemBus:
                 self.report["sync_mode_refused"] += 1
 
     def ensure_operational(self, image: ProcessImage) -> None:
-        """``read_state()``; acknowledge SAFE-OP+ERROR, then request OP again if any slave left it."""
+        """``read_state()``; acknowledge SAFE-OP+ERROR, then request OP again if any slave left it.
+
+        Parameters
+        ----------
+        image : ProcessImage
+            The process image :meth:`start` returned.
+        """
         master, pysoem = self._master, self._pysoem
         if master.read_state() == pysoem.OP_STATE:
             return

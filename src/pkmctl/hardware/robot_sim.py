@@ -516,7 +516,13 @@ def _cli_frame_faults(args):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: parse, serve, exit 0 (2 with one line on stderr on bad input)."""
+    """Entry point: parse, serve, exit 0 (2 with one line on stderr on bad input).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line's arguments (default: ``sys.argv[1:]``).
+    """
     args = build_parser().parse_args(argv)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # until serve() installs its own
     try:

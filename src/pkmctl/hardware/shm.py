@@ -356,7 +356,16 @@ class ShmRobot(CyclicClient):
             raise HardwareError(f"shared memory {self.name}: {err}") from None
 
     def on_error(self, call: str, error: BaseException) -> None:
-        """A failed configuration releases the block and the lock (the robot stays free)."""
+        """A failed configuration releases the block and the lock (the robot stays free).
+
+        Parameters
+        ----------
+        call : str
+            The callback that raised: ``"configure"``, ``"activate"``, ``"read"``, ``"write"``,
+            ``"deactivate"`` or ``"close"``.
+        error : BaseException
+            What it raised.
+        """
         if call == "configure":
             self._release()
 

@@ -105,7 +105,15 @@ class ShmPort(RobotPort):
         self.stats = {"command_retries": 0, "torn_commands": 0, "controllers": []}
 
     def poll(self, k: int, t_k: int) -> tuple[Command | None, bool]:
-        """The latest command in the block and whether it was written since the previous poll."""
+        """The latest command in the block and whether it was written since the previous poll.
+
+        Parameters
+        ----------
+        k : int
+            The sync being served.
+        t_k : int
+            Its deadline on the robot's clock, ns (unused: the block has no handshake to stamp).
+        """
         head = self._cmd["head"]
         seq = int(head[0])
         if seq == self._last_seq or seq == 0:
@@ -132,7 +140,17 @@ class ShmPort(RobotPort):
                 int(c["head"][3]))
 
     def publish(self, k: int, t_k: int, robot: SimulatedRobot) -> None:
-        """Write feedback ``k`` under the block's sequence lock."""
+        """Write feedback ``k`` under the block's sequence lock.
+
+        Parameters
+        ----------
+        k : int
+            The sync whose feedback it is.
+        t_k : int
+            Its deadline on the robot's clock, ns: the feedback's timestamp.
+        robot : SimulatedRobot
+            The robot: its counts, statuswords, applied torques and fault code.
+        """
         fb = self._fb
 
         def write():
@@ -167,7 +185,13 @@ class ShmPort(RobotPort):
 
 
 def check_shm_name(name: str) -> str:
-    """``name`` if it can name a shared-memory block; HardwareError otherwise."""
+    """``name`` if it can name a shared-memory block; HardwareError otherwise.
+
+    Parameters
+    ----------
+    name : str
+        The block's name (:data:`NAME_PATTERN`).
+    """
     if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise HardwareError(f"shared-memory name {name!r} must be letters, digits, '.', '_' or '-' (at most "
                             f"100, starting with a letter or digit)")
@@ -246,7 +270,15 @@ class UdpPort(RobotPort):
 
     # ---- receiving
     def poll(self, k: int, t_k: int) -> tuple[Command | None, bool]:
-        """Drain the socket, handle every packet due; the session's latest command and whether it is new."""
+        """Drain the socket, handle every packet due; the session's latest command and whether it is new.
+
+        Parameters
+        ----------
+        k : int
+            The sync being served.
+        t_k : int
+            Its deadline on the robot's clock, ns (stamps the handshake's WELCOME).
+        """
         self._k, self._t_k, self._rejects = k, t_k, 0
         s = self.session
         before = s.latest if s is not None else None
@@ -371,7 +403,17 @@ class UdpPort(RobotPort):
 
     # ---- sending
     def publish(self, k: int, t_k: int, robot: SimulatedRobot) -> None:
-        """Send feedback ``k`` to the session's controller (through the fault injector)."""
+        """Send feedback ``k`` to the session's controller (through the fault injector).
+
+        Parameters
+        ----------
+        k : int
+            The sync whose feedback it is.
+        t_k : int
+            Its deadline on the robot's clock, ns: the feedback's timestamp.
+        robot : SimulatedRobot
+            The robot: its counts, statuswords, applied torques.
+        """
         s = self.session
         if s is not None:
             data = pack(Packet(PacketType.FEEDBACK, self.n, self._next_seq(), k, t_k, s.echo_ns,
@@ -383,7 +425,13 @@ class UdpPort(RobotPort):
         self.flush(now_ns())
 
     def flush(self, now: int) -> None:
-        """Send the injector's packets that are due."""
+        """Send the injector's packets that are due.
+
+        Parameters
+        ----------
+        now : int
+            The time, ns (monotonic clock, as the injector's).
+        """
         if self._inject:
             for data, address in self.out.due(now):
                 self._send_bytes(data, address)

@@ -258,7 +258,13 @@ class SimulatedRobot:
 
     def skip(self, k: int) -> None:
         """A sync the robot missed (woke up too late): for the drives, a sync without a command (the
-        watchdog counts it, as a lost link's); the torque held, no I/O, the plant integrated."""
+        watchdog counts it, as a lost link's); the torque held, no I/O, the plant integrated.
+
+        Parameters
+        ----------
+        k : int
+            The sync missed.
+        """
         self._k = k
         self._count_stale(k)
         self.applied[:] = self._period_torque()
@@ -288,7 +294,17 @@ class SimulatedRobot:
         self.event(self._k + 1, "plant_fault")
 
     def event(self, k: int, what: str, **details) -> None:
-        """Record an event of sync ``k`` (the first :data:`MAX_EVENTS` are kept)."""
+        """Record an event of sync ``k`` (the first :data:`MAX_EVENTS` are kept).
+
+        Parameters
+        ----------
+        k : int
+            The sync.
+        what : str
+            What happened (``"enabled"``, ``"watchdog"``, ``"link down"``).
+        **details
+            Its particulars (the stale periods of a watchdog, a controller's pid), JSON-able.
+        """
         if len(self.events) < MAX_EVENTS:
             self.events.append({"period": int(k), "event": what, **details})
 

@@ -67,7 +67,13 @@ class SequenceTracker:
         self.received = self.lost = self.duplicates = self.reordered = self.too_old = 0
 
     def classify(self, number: int) -> str:
-        """``"new"`` (newer than every number so far), ``"duplicate"``, ``"reordered"`` or ``"old"``."""
+        """``"new"`` (newer than every number so far), ``"duplicate"``, ``"reordered"`` or ``"old"``.
+
+        Parameters
+        ----------
+        number : int
+            The packet's sequence number (compared modulo :attr:`modulus` when it wraps).
+        """
         self.received += 1
         if self.newest is None:
             self.newest, self._seen = number, 1
@@ -189,7 +195,16 @@ class UdpRobot(CyclicClient):
         self._check_welcome(welcome)
 
     def on_error(self, call: str, error: BaseException) -> None:
-        """A failed configuration frees the session it was given (BYE) and closes the socket."""
+        """A failed configuration frees the session it was given (BYE) and closes the socket.
+
+        Parameters
+        ----------
+        call : str
+            The callback that raised: ``"configure"``, ``"activate"``, ``"read"``, ``"write"``,
+            ``"deactivate"`` or ``"close"``.
+        error : BaseException
+            What it raised.
+        """
         if call == "configure":
             if self._welcome_t0 is not None:
                 self._send_packet(PacketType.BYE, 0, ())

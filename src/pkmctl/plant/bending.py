@@ -626,8 +626,8 @@ def bending_deriv(pp, x, u, dx):
     pp : ndarray of float64
         The plant's packed parameters (their working memory is written).
     x : ndarray of float64
-        The state: ``[q, q̇]`` (rad, rad/s), the modal coordinates and rates, then the motor side,
-        the current loop and the accelerometer when present.
+        The state (module docstring): ``[q, q̇]`` (rad, rad/s), the modal coordinates ``η, η̇`` (m,
+        m/s), then the motor side, the current loop, the amplifiers and the accelerometer when present.
     u : ndarray of float64
         The input: joint torques (N·m), then the amplifiers' input voltages (V) when there are patches.
     dx : ndarray of float64
@@ -686,9 +686,10 @@ def bending_sense(pp, x, y):
     pp : ndarray of float64
         The plant's packed parameters.
     x : ndarray of float64
-        The state.
+        The state (module docstring).
     y : ndarray of float64
-        Written: encoder positions (rad), rates (rad/s), then the accelerometer's readings (m/s²).
+        Written: encoder positions (rad), rates (rad/s), then the accelerometer's filtered specific
+        force (m/s²) if it has room for it.
     """
     end = pp.shape[0]
     f0 = int(pp[end - 3])

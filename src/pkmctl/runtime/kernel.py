@@ -263,8 +263,8 @@ def stream_record(ring, row, counter, fresh, mode, facts, qm, vhat, tau_cmd, tau
     tau_cmd, tau_out : ndarray, shape (n,)
         The controller's command and the torque sent (N·m).
     ref : ndarray, shape (3n + 3m,)
-        The period's reference row: ``q_d`` (rad), ``qdot_d`` (rad/s), then ``X_d`` (the first m of
-        the task part).
+        The period's reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); its ``q_d`` (rad),
+        ``qdot_d`` (rad/s) and ``X_d`` (m) are stored.
     wo, ostate : int, ndarray
         How many of the observer's state words to store (the rest of the layout's width is zero); the
         observer's state.

@@ -95,7 +95,15 @@ class PcapWriter:
         self.frames = 0
 
     def write(self, frame: bytes, t_ns: int) -> None:
-        """Add one frame captured at ``t_ns`` (ns since the epoch)."""
+        """Add one frame captured at ``t_ns`` (ns since the epoch).
+
+        Parameters
+        ----------
+        frame : bytes
+            The Ethernet frame, whole.
+        t_ns : int
+            When it was captured, ns since the epoch (written as seconds and nanoseconds).
+        """
         self._file.write(struct.pack("<IIII", t_ns // 1_000_000_000, t_ns % 1_000_000_000, len(frame),
                                      len(frame)) + frame)
         self.frames += 1
@@ -715,7 +723,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point (module docstring): exit 0, 1 when a check fails, 2 on bad input."""
+    """Entry point (module docstring): exit 0, 1 when a check fails, 2 on bad input.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line's arguments (default: ``sys.argv[1:]``).
+    """
     args = _parser().parse_args(argv)
     try:
         if args.command == "record":

@@ -77,7 +77,13 @@ _STATES = {INIT: "INIT", PREOP: "PRE-OP", BOOT: "BOOT", SAFEOP: "SAFE-OP", OP: "
 
 
 def state_label(status: int) -> str:
-    """``"SAFE-OP+ERROR"``: an AL status (0x0130) in words."""
+    """``"SAFE-OP+ERROR"``: an AL status (0x0130) in words.
+
+    Parameters
+    ----------
+    status : int
+        The AL status: the state in the low nibble, the error flag.
+    """
     return _STATES.get(status & 0x0F, f"state {status & 0x0F}") + ("+ERROR" if status & ERROR else "")
 
 
@@ -182,11 +188,25 @@ class Esc:
 
     # ---- registers
     def u16(self, at: int) -> int:
-        """Register ``at`` as u16."""
+        """Register ``at`` as u16.
+
+        Parameters
+        ----------
+        at : int
+            The register's address (its low byte; little-endian).
+        """
         return int(self.mem[at]) | int(self.mem[at + 1]) << 8
 
     def put16(self, at: int, value: int) -> None:
-        """Set register ``at`` (u16)."""
+        """Set register ``at`` (u16).
+
+        Parameters
+        ----------
+        at : int
+            The register's address (its low byte; little-endian).
+        value : int
+            The value (its low 16 bits are written).
+        """
         self.mem[at], self.mem[at + 1] = value & 0xFF, (value >> 8) & 0xFF
 
     @property
@@ -205,7 +225,13 @@ class Esc:
         return self.u16(0x0134)
 
     def sm(self, n: int) -> tuple[int, int, int, int, int]:
-        """SyncManager ``n``: ``(start, length, control, status, activate)``."""
+        """SyncManager ``n``: ``(start, length, control, status, activate)``.
+
+        Parameters
+        ----------
+        n : int
+            The SyncManager (0–15; registers at ``0x0800 + 8n``).
+        """
         start, length, ctrl, status, act = struct.unpack_from("<HHBBB", self.mem, 0x0800 + 8 * n)
         return start, length, ctrl, status, act
 
@@ -222,7 +248,13 @@ class Esc:
         return start - offset - int(self.line.clock[self.k]), cycle
 
     def sm_enabled(self, n: int) -> bool:
-        """Whether SM ``n`` is activated by the master and not deactivated by the PDI."""
+        """Whether SM ``n`` is activated by the master and not deactivated by the PDI.
+
+        Parameters
+        ----------
+        n : int
+            The SyncManager (0–15).
+        """
         b = 0x0800 + 8 * n
         return bool(self.mem[b + 6] & 1) and not self.mem[b + 7] & 1
 
@@ -296,7 +328,13 @@ class Esc:
         return self.refuse(0x0011)
 
     def refuse(self, code: int) -> None:
-        """Stay in the state with the error flag and AL status code ``code``."""
+        """Stay in the state with the error flag and AL status code ``code``.
+
+        Parameters
+        ----------
+        code : int
+            The AL status code (0x0134) telling why the transition is refused.
+        """
         self._set_status(self.state | ERROR, code)
         self.transitions.append((self.state, self.state, code))
 
@@ -366,7 +404,14 @@ class Esc:
 
     # ---- the SM watchdog
     def watchdog(self, now: int) -> bool:
-        """Check the process data watchdog at ``now`` (ns); True when it expired now."""
+        """Check the process data watchdog at ``now`` (ns); True when it expired now.
+
+        Parameters
+        ----------
+        now : int
+            The time, ns (the line's clock); the watchdog expires ``40 ns · (divider + 2) · 0x0420``
+            after the last process data.
+        """
         if self.status != OP or not self.mem[0x0814] & 0x40:
             return False
         ticks = self.u16(0x0420) * (self.u16(0x0400) + 2)
@@ -514,12 +559,26 @@ class EscLine:
         return self.escs[0].sync0
 
     def system_time(self, k: int, now: int) -> int:
-        """ESC ``k``'s DC system time at ``now`` (ns)."""
+        """ESC ``k``'s DC system time at ``now`` (ns).
+
+        Parameters
+        ----------
+        k : int
+            The ESC's position (0 = next to the master).
+        now : int
+            The time, ns (the line's clock).
+        """
         offset = struct.unpack_from("<q", self.mem[k], 0x0920)[0]
         return now + int(self.clock[k]) + offset
 
     def watchdog(self, now: int) -> int:
-        """Check every ESC's SM watchdog; how many expired now."""
+        """Check every ESC's SM watchdog; how many expired now.
+
+        Parameters
+        ----------
+        now : int
+            The time, ns (the line's clock).
+        """
         return sum(esc.watchdog(now) for esc in self.escs)
 
 

@@ -93,7 +93,13 @@ class VirtualLink:
                 pass
 
     def command(self, *argv: str) -> list[str]:
-        """``argv`` run inside the namespace (``ip netns exec NAME …``)."""
+        """``argv`` run inside the namespace (``ip netns exec NAME …``).
+
+        Parameters
+        ----------
+        *argv : str
+            The command and its arguments.
+        """
         return ["ip", "netns", "exec", self.name, *argv]
 
     @contextmanager

@@ -145,7 +145,13 @@ class DriveObjects:
         return self.mapping.tx_size
 
     def sync_mode(self, sync0) -> int:
-        """The synchronisation in force: 0x1C32:01 if written, else DC SYNC0 when SYNC0 is active."""
+        """The synchronisation in force: 0x1C32:01 if written, else DC SYNC0 when SYNC0 is active.
+
+        Parameters
+        ----------
+        sync0 : tuple of int or None
+            ``(first pulse, cycle)`` ns, or None when SYNC0 is not active.
+        """
         written = self.sync_type[0]
         if written is not None:
             return written
@@ -167,13 +173,25 @@ class DriveObjects:
         return 0
 
     def on_state(self, old: int, new: int) -> None:
-        """The ESC changed state."""
+        """The ESC changed state.
+
+        Parameters
+        ----------
+        old, new : int
+            The EtherCAT states before and after (INIT 1, PRE-OP 2, SAFE-OP 4, OP 8).
+        """
         self.al_state = new
 
     # ---- process data
     def take_outputs(self, rx: bytes) -> None:
         """An RxPDO received: its objects take the values (a value the drive refuses is ignored, as a
-        PDO cannot be refused)."""
+        PDO cannot be refused).
+
+        Parameters
+        ----------
+        rx : bytes
+            The RxPDO, laid out by the mapping in force.
+        """
         at = 0
         for entry in self.mapping.rx:
             size = entry.size
@@ -189,7 +207,14 @@ class DriveObjects:
         return self.mapping.pack_tx({e.index: measured[e.index][1]() for e in self.mapping.tx})
 
     def value(self, index: int) -> int:
-        """The value of a stored one-subindex object (the controlword, the target torque, …)."""
+        """The value of a stored one-subindex object (the controlword, the target torque, …).
+
+        Parameters
+        ----------
+        index : int
+            ``0x6040`` (controlword), ``0x6071`` (target torque, ‰ of the rated torque), ``0x6060``
+            (mode of operation) or ``0x6072`` (max torque, ‰).
+        """
         entry = {Index.CONTROLWORD: "<H", Index.TARGET_TORQUE: "<h", Index.MODES_OF_OPERATION: "<b",
                  Index.MAX_TORQUE: "<H"}[index]
         return struct.unpack(entry, self.store.sdo_read(index, 0))[0]
@@ -201,7 +226,13 @@ class DriveObjects:
 
     # ---- SDO
     def read(self, index: int, subindex: int) -> bytes:
-        """Upload one object (module docstring); SdoAbortError with the CiA 301 code."""
+        """Upload one object (module docstring); SdoAbortError with the CiA 301 code.
+
+        Parameters
+        ----------
+        index, subindex : int
+            The object's index and subindex.
+        """
         if index in _STORED:
             return self.store.sdo_read(index, subindex)
         if index in self._measured or index in self._constant:
@@ -232,7 +263,15 @@ class DriveObjects:
         return struct.pack("<" + fmt, value)
 
     def write(self, index: int, subindex: int, data: bytes) -> None:
-        """Download one object (module docstring); SdoAbortError with the CiA 301 code."""
+        """Download one object (module docstring); SdoAbortError with the CiA 301 code.
+
+        Parameters
+        ----------
+        index, subindex : int
+            The object's index and subindex.
+        data : bytes
+            The value, little-endian.
+        """
         if index in _PRE_OP_ONLY and self.al_state != _PREOP:
             raise SdoAbortError(index, subindex, STATE)
         if index == Index.QUICK_STOP_OPTION_CODE:
@@ -272,7 +311,15 @@ class DriveObjects:
     # ---- complete access
     def read_complete(self, index: int, subindex: int) -> bytes:
         """Complete access upload from ``subindex`` (0 or 1): sub 0 as u8 plus a padding byte, then
-        every entry."""
+        every entry.
+
+        Parameters
+        ----------
+        index : int
+            The object's index.
+        subindex : int
+            0 (sub 0 included) or 1.
+        """
         if subindex > 1:
             raise SdoAbortError(index, subindex, UNSUPPORTED)
         head = self.read(index, 0)
@@ -283,7 +330,17 @@ class DriveObjects:
         return head + b"\0" + entries if subindex == 0 else entries
 
     def write_complete(self, index: int, subindex: int, data: bytes) -> None:
-        """Complete access download from ``subindex`` (0 or 1): sub 0 cleared, the entries, sub 0."""
+        """Complete access download from ``subindex`` (0 or 1): sub 0 cleared, the entries, sub 0.
+
+        Parameters
+        ----------
+        index : int
+            The object's index (a PDO mapping or assignment).
+        subindex : int
+            0 (``data`` starts with sub 0 as u8 and a padding byte) or 1 (the entries alone).
+        data : bytes
+            The entries, 2 bytes each (an assignment) or 4 (a mapping), little-endian.
+        """
         if index not in _PRE_OP_ONLY or subindex > 1:
             raise SdoAbortError(index, subindex, UNSUPPORTED)
         size = 2 if index in (Index.RXPDO_ASSIGN, Index.TXPDO_ASSIGN) else 4

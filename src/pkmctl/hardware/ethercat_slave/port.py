@@ -65,7 +65,15 @@ _CYCLIC = (LRD, LWR, LRW)
 
 
 def drive_name(kind: str, joint: int) -> str:
-    """The device name of the virtual drive of ``joint`` (0-based) of a robot of ``kind``."""
+    """The device name of the virtual drive of ``joint`` (0-based) of a robot of ``kind``.
+
+    Parameters
+    ----------
+    kind : str
+        The robot's kind (``five_bar``).
+    joint : int
+        The joint, 0-based (named 1-based); the name is cut at 40 characters.
+    """
     return f"pkmctl CiA 402 drive, {kind} joint {joint + 1}"[:40]
 
 
