@@ -249,7 +249,15 @@ def robot_of(run):
 
 
 def check_run(run, label: str) -> None:
-    """Raise :class:`AnimationError` unless ``run`` has the signals an animation needs."""
+    """Raise :class:`AnimationError` unless ``run`` has the signals an animation needs.
+
+    Parameters
+    ----------
+    run : Run
+        The run to check for ``t``, ``X_d``, ``q_m``, ``tau`` and ``X_measured``.
+    label : str
+        How the message names the run (``"run 'NAME'"``).
+    """
     missing = [s for s in _REQUIRED if s not in run.signals]
     if missing:
         raise AnimationError(f"{label} has no {', '.join(missing)}: not the log of an experiment "
@@ -313,13 +321,25 @@ class RunPanel:
         self._bar_artists(bars_ax)
 
     def sketch_at(self, k: int) -> list[np.ndarray]:
-        """The robot's polylines at sample ``k`` (m), computed once."""
+        """The robot's polylines at sample ``k`` (m), computed once.
+
+        Parameters
+        ----------
+        k : int
+            Sample index into the run.
+        """
         if k not in self._sketches:
             self._sketches[k] = self.robot.sketch(self.q[k])
         return self._sketches[k]
 
     def mm(self, X: np.ndarray) -> np.ndarray:
-        """Task-space points (…, m) in metres → drawing coordinates (…, 2) in millimetres."""
+        """Task-space points (…, m) in metres → drawing coordinates (…, 2) in millimetres.
+
+        Parameters
+        ----------
+        X : array_like, shape (..., m)
+            Task-space points, m.
+        """
         return 1e3 * np.asarray(X) @ self.view.matrix.T
 
     def _robot_artists(self, ax) -> None:
@@ -364,6 +384,13 @@ class RunPanel:
         ``fit="robot"``: the sketch at every frame and the path; ``"path"``: the path alone. Either
         way with a margin, widened to hold the magnified platform up to half the span further, and
         the shorter side lengthened so that the view fills its axes at equal scales.
+
+        Parameters
+        ----------
+        frames : ndarray of int
+            Sample indices into this run of the frames drawn.
+        fit : {"robot", "path"}
+            What the limits hold.
         """
         pts = self.mm(self.run["X_d"])
         if fit == "robot":
@@ -385,18 +412,36 @@ class RunPanel:
         self.ax.set_ylim(*((hi[1], lo[1]) if self.view.down else (lo[1], hi[1])))
 
     def sample(self, t: float) -> int:
-        """Index of the run's first sample at or after time ``t`` (s), or its last one."""
+        """Index of the run's first sample at or after time ``t`` (s), or its last one.
+
+        Parameters
+        ----------
+        t : float
+            Run time, s.
+        """
         return min(int(np.searchsorted(self.run["t"], t - 1e-12)), self.run["t"].size - 1)
 
     def set_status(self, t: float) -> bool:
-        """Show the supervisor's state at time ``t`` (s); True if the text changed."""
+        """Show the supervisor's state at time ``t`` (s); True if the text changed.
+
+        Parameters
+        ----------
+        t : float
+            Run time, s (the sample of :meth:`sample`).
+        """
         text = supervisor_text(self.run, self.sample(t)) or ""
         changed = text != self.status.get_text()
         self.status.set_text(text)
         return changed
 
     def update(self, t: float) -> None:
-        """Draw the moving artists at the sample nearest (at or after) time ``t``, s."""
+        """Draw the moving artists at the sample nearest (at or after) time ``t``, s.
+
+        Parameters
+        ----------
+        t : float
+            Run time of the frame, s.
+        """
         run = self.run
         k = self.sample(t)
         for line, poly in zip(self.sketch, self.sketch_at(k), strict=True):
@@ -490,7 +535,17 @@ class PaletteGifWriter(animation.PillowWriter):
     (:func:`gif_palette`): a quarter of the memory of RGB frames, one palette for the whole GIF."""
 
     def setup(self, fig, outfile, dpi=None):
-        """Start a GIF of ``fig`` into ``outfile``."""
+        """Start a GIF of ``fig`` into ``outfile``.
+
+        Parameters
+        ----------
+        fig : matplotlib.figure.Figure
+            The figure animated.
+        outfile : str or Path
+            The GIF file to write.
+        dpi : float, optional
+            Dots per inch of the frames (default: the figure's).
+        """
         super().setup(fig, outfile, dpi=dpi)
         self._shared = gif_palette()
 
@@ -498,12 +553,24 @@ class PaletteGifWriter(animation.PillowWriter):
         self._frames[-1:] = [frame.convert("RGB").quantize(palette=self._shared, dither=Image.Dither.NONE)]
 
     def grab_frame(self, **savefig_kwargs):
-        """Draw the whole figure and keep it as a palette image."""
+        """Draw the whole figure and keep it as a palette image.
+
+        Parameters
+        ----------
+        **savefig_kwargs
+            Passed to matplotlib's ``savefig`` (as by :meth:`matplotlib.animation.PillowWriter.grab_frame`).
+        """
         super().grab_frame(**savefig_kwargs)
         self._keep(self._frames[-1])
 
     def add_rgba(self, rgba) -> None:
-        """Keep an already drawn frame, the canvas's RGBA buffer of :attr:`frame_size`."""
+        """Keep an already drawn frame, the canvas's RGBA buffer of :attr:`frame_size`.
+
+        Parameters
+        ----------
+        rgba : buffer
+            The frame's pixels, 4 bytes each, rows top first (``canvas.buffer_rgba()``).
+        """
         self._frames.append(None)
         self._keep(Image.frombuffer("RGBA", self.frame_size, rgba, "raw", "RGBA", 0, 1))
 
@@ -512,7 +579,13 @@ class RgbaFFMpegWriter(animation.FFMpegWriter):
     """Matplotlib's FFmpeg pipe writer that also takes already drawn RGBA frames."""
 
     def add_rgba(self, rgba) -> None:
-        """Send an already drawn frame, the canvas's RGBA buffer of :attr:`frame_size`, to ffmpeg."""
+        """Send an already drawn frame, the canvas's RGBA buffer of :attr:`frame_size`, to ffmpeg.
+
+        Parameters
+        ----------
+        rgba : buffer
+            The frame's pixels, 4 bytes each, rows top first (``canvas.buffer_rgba()``).
+        """
         self._proc.stdin.write(rgba)
 
 

@@ -33,18 +33,46 @@ def _one_cycle(run, cycle: int = 0) -> np.ndarray:
 
 
 def legend_right(ax, fontsize: int = 8) -> None:
-    """A legend outside ``ax``, to its right: it covers no curve."""
+    """A legend outside ``ax``, to its right: it covers no curve.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes whose labelled artists the legend lists.
+    fontsize : int
+        Font size of the entries, points.
+    """
     ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
 
 
 def legend_below(ax, ncol: int, fontsize: int = 8) -> None:
-    """A legend outside ``ax``, below its x label, in ``ncol`` columns: it covers no curve."""
+    """A legend outside ``ax``, below its x label, in ``ncol`` columns: it covers no curve.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes whose labelled artists the legend lists.
+    ncol : int
+        Columns of entries.
+    fontsize : int
+        Font size of the entries, points.
+    """
     ax.legend(fontsize=fontsize, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=ncol,
               borderaxespad=0.0)
 
 
 def trajectory_figure(run, robot, path: Path) -> list[Path]:
-    """Figure 9: the robot in its two stop poses and the desired x–z path, mm."""
+    """Figure 9: the robot in its two stop poses and the desired x–z path, mm.
+
+    Parameters
+    ----------
+    run : Run
+        A Par2 run (``X_d``, ``q_d``, ``meta["cycle_time"]``).
+    robot : Robot
+        The Par2 robot (its geometry: ``x_p``, ``l``, ``d_tp``, ``z0``, m).
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    """
     fig, (ax1, ax2) = subplots(1, 2, figsize=(11, 4.5))
     X = run["X_d"] * 1e3
     geo = robot.geometry
@@ -98,13 +126,33 @@ def _cycle_panels(runs: dict, path: Path, signal: str, reference: str | None, sc
 
 
 def tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
-    """Figures 11/15: one-cycle task-space tracking (desired and measured) for several runs, mm."""
+    """Figures 11/15: one-cycle task-space tracking (desired and measured) for several runs, mm.
+
+    Parameters
+    ----------
+    runs : dict of str to Run
+        Legend label → run, drawn in order; the first run's time base, cycle and reference are used.
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    title : str
+        Title (of each panel).
+    """
     return _cycle_panels(runs, path, "X_measured", "X_d", 1e3, "{axis} [mm] (measured: DGM of encoders)",
                          f"{title}: {{axis}} axis")
 
 
 def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
-    """Figures 12/16: task-space tracking errors over the whole run, from the measured joints, mm."""
+    """Figures 12/16: task-space tracking errors over the whole run, from the measured joints, mm.
+
+    Parameters
+    ----------
+    runs : dict of str to Run
+        Legend label → run, drawn in order; the first run's time base, cycle and reference are used.
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    title : str
+        Title (of each panel).
+    """
     fig, axes = subplots(2, 1, figsize=(11, 6), sharex=True)
     first = next(iter(runs.values()))
     for i, ax in enumerate(axes):
@@ -121,13 +169,33 @@ def error_figure(runs: dict, path: Path, title: str) -> list[Path]:
 
 
 def torque_figure(runs: dict, path: Path, title: str) -> list[Path]:
-    """Figures 13/20–21: one-cycle torque applied to each joint (arm side of the gearbox), N·m."""
+    """Figures 13/20–21: one-cycle torque applied to each joint (arm side of the gearbox), N·m.
+
+    Parameters
+    ----------
+    runs : dict of str to Run
+        Legend label → run, drawn in order; the first run's time base, cycle and reference are used.
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    title : str
+        Title (of each panel).
+    """
     return _cycle_panels(runs, path, "tau", None, 1.0, "τ_{i} [N·m]", f"{title}: joint {{i}}",
                          note=TORQUE_NOTE)
 
 
 def path_figure(runs: dict, path: Path, title: str) -> list[Path]:
-    """Figure 14: one-cycle path in the x–z plane (desired and measured), mm."""
+    """Figure 14: one-cycle path in the x–z plane (desired and measured), mm.
+
+    Parameters
+    ----------
+    runs : dict of str to Run
+        Legend label → run, drawn in order; the first run's time base, cycle and reference are used.
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    title : str
+        Title (of each panel).
+    """
     fig, ax = subplots(figsize=(10, 4))
     first = next(iter(runs.values()))
     mask = _one_cycle(first)
@@ -149,6 +217,15 @@ def velocity_tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
     Top row: the velocities; bottom row: the velocity tracking error ``q̇_d − q̇`` of the true
     velocity (solid) and ``q̇_d − q̇̂`` of the estimate the controller uses (dotted), one colour per
     observer.
+
+    Parameters
+    ----------
+    runs : dict of str to Run
+        Legend label → run, drawn in order; the first run's time base, cycle and reference are used.
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    title : str
+        Title (of each panel).
     """
     fig, axes = subplots(2, 2, figsize=(12, 6.5), sharex=True)
     first = next(iter(runs.values()))
@@ -174,7 +251,21 @@ def velocity_tracking_figure(runs: dict, path: Path, title: str) -> list[Path]:
 
 
 def velocity_error_figure(runs: dict, joint: int, path: Path, title: str, limit: float = 5.0) -> list[Path]:
-    """Figures 18–19: one-cycle velocity-estimation error of one joint, % of amplitude and rad/s."""
+    """Figures 18–19: one-cycle velocity-estimation error of one joint, % of amplitude and rad/s.
+
+    Parameters
+    ----------
+    runs : dict of str to Run
+        Legend label → run, drawn in order; the first run's time base, cycle and reference are used.
+    joint : int
+        Joint index, from 0 (drawn as joint ``joint + 1``).
+    path : Path
+        Output path without suffix (:func:`pkmctl.plotting.save_figure` adds ``.png``).
+    title : str
+        Title (of each panel).
+    limit : float
+        The acceptance band drawn at ``±limit``, % of the first run's velocity amplitude (rad/s).
+    """
     fig, ax = subplots(figsize=(10, 4.6))
     first = next(iter(runs.values()))
     mask = _one_cycle(first)

@@ -79,7 +79,23 @@ LOOP_SIGNATURE = types.UniTuple(types.int64, 3)(
 
 @kernel
 def rk4_step(deriv, pp, x, tau, h, k1, k2, k3, k4, tmp):
-    """One classical RK4 step of ``ẋ = deriv(x, τ)`` with ``τ`` held; updates ``x`` in place."""
+    """One classical RK4 step of ``ẋ = deriv(x, τ)`` with ``τ`` held; updates ``x`` in place.
+
+    Parameters
+    ----------
+    deriv : PLANT_DERIV
+        The plant's derivative, ``deriv(pp, x, tau, dx)``.
+    pp : ndarray
+        The plant's parameters.
+    x : ndarray
+        The plant's state, advanced in place by one step.
+    tau : ndarray
+        The plant's input held over the step (joint torques, N·m, then any auxiliary commands).
+    h : float
+        Step, s.
+    k1, k2, k3, k4, tmp : ndarray
+        Work arrays of the state's size (the four stages and the intermediate state).
+    """
     nx = x.shape[0]
     deriv(pp, x, tau, k1)
     for j in range(nx):
@@ -113,6 +129,68 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
     auxiliary commands then the ``a`` auxiliary measurements (``aux``, :mod:`pkmctl.plant.auxiliary`);
     ``log_X`` the supervisor's ``DGM(q_m)`` of the period (valid where it checked:
     :func:`measured_positions`).
+
+    Parameters
+    ----------
+    deriv, sense, check : PLANT_DERIV, PLANT_SENSE, PLANT_CHECK
+        The plant's derivative, its sensed vector and its validity check (:mod:`pkmctl.kernels`).
+    pp : ndarray
+        The plant's parameters (the truth, payload included).
+    x0 : ndarray, shape (nx,)
+        The plant's initial state, ``[q (rad), q̇ (rad/s), ...]``; not modified.
+    rp : ndarray
+        The packed nominal robot (what the observer, controller and supervisor believe).
+    obs_step : OBSERVER_STEP
+        The velocity observer's step.
+    op, ostate : ndarray
+        The observer's parameters and state (advanced in place).
+    vhat0 : ndarray, shape (n,)
+        The observer's estimate at k = 0, rad/s.
+    ctrl_step : CONTROLLER_STEP
+        The controller's step.
+    cp, cstate : ndarray
+        The controller's parameters and state (advanced in place).
+    sp, sst : ndarray
+        The supervisor's parameters and state (``sst[0]`` its mode; advanced in place).
+    ref : ndarray, shape (N, 3n + 3m)
+        The reference rows (:data:`pkmctl.kernels.REFERENCE_ROW`), one per period; N sets the run's length.
+    Ts : float
+        Sampling period, s.
+    substeps : int
+        RK4 steps per period.
+    tau_max : ndarray, shape (n,)
+        Actuator torque limit per joint, N·m.
+    delay : int
+        Periods between a saturated torque and its application (``plant.delay_samples``).
+    enc : ndarray
+        The encoder's parameters (:class:`pkmctl.plant.sensors.EncoderPacked`), angles in joint rad.
+    oracle : int
+        1: the velocity estimate is the plant's true joint rate (the observer is not stepped).
+    compute_delay : float
+        Fraction of the period during which the previous input still acts (0: none).
+    log_x : ndarray, shape (N, nx)
+        Out: the plant state at ``t_k``.
+    log_qm, log_vhat : ndarray, shape (N, n)
+        Out: the measured joint angles, rad, and the velocity estimate, rad/s.
+    log_tau : ndarray, shape (N, 2n)
+        Out: the commanded torque then the applied torque, N·m.
+    log_ostate, log_cstate : ndarray, shape (N, logged)
+        Out: the logged part of the observer's and the controller's state.
+    log_mode : ndarray, shape (N,)
+        Out: the supervisor's mode.
+    vib_step : VIBRATION_STEP
+        The vibration-control stage's step (run only when ``aux`` enables the stage).
+    vp, vstate : ndarray
+        The vibration stage's parameters and state (advanced in place).
+    aux : ndarray
+        The auxiliary channels (:class:`pkmctl.plant.auxiliary.AuxPacked`); its noise generator
+        advances in place.
+    log_aux : ndarray, shape (N, p + a)
+        Out: the auxiliary commands then the auxiliary measurements.
+    log_vstate : ndarray, shape (N, logged)
+        Out: the logged part of the vibration stage's state.
+    log_X : ndarray, shape (N, m)
+        Out: the supervisor's measured task position ``DGM(q_m)`` (m, rad for orientations).
     """
     n = vhat0.shape[0]
     nx = x0.shape[0]
@@ -281,6 +359,13 @@ class BoundDerivType(types.StructRef):
     """Numba type of :class:`BoundDeriv`."""
 
     def preprocess_fields(self, fields):
+        """The fields with literal types widened, so every bound derivative has one Numba type.
+
+        Parameters
+        ----------
+        fields : sequence of (str, numba type)
+            The struct's field names and types.
+        """
         return tuple((name, types.unliteral(typ)) for name, typ in fields)
 
 
@@ -316,7 +401,25 @@ def bind_deriv(deriv) -> BoundDeriv:
 
 @kernel(types.void(BOUND_DERIV, _V, _V, _V, types.float64, types.int64, _V, _V, _V, _V, _V))
 def step_plant(bound, pp, x, tau, h, substeps, k1, k2, k3, k4, tmp):
-    """:func:`integrate_period` with the derivative of :func:`bind_deriv` (same arguments after it)."""
+    """:func:`integrate_period` with the derivative of :func:`bind_deriv` (same arguments after it).
+
+    Parameters
+    ----------
+    bound : BoundDeriv
+        The plant's derivative, bound by :func:`bind_deriv`.
+    pp : ndarray
+        The plant's parameters.
+    x : ndarray
+        The plant's state, advanced in place.
+    tau : ndarray
+        The plant's input held over the steps (joint torques, N·m, then any auxiliary commands).
+    h : float
+        Step, s.
+    substeps : int
+        Steps.
+    k1, k2, k3, k4, tmp : ndarray
+        Work arrays of the state's size.
+    """
     integrate_period(bound.deriv, pp, x, tau, h, substeps, k1, k2, k3, k4, tmp)
 
 
@@ -374,12 +477,24 @@ metrics' temporaries."""
 
 def nominal_robot(scenario):
     """``scenario.robot.robot()``, built once per robot section (the robot is immutable: a sweep's
-    points share it)."""
+    points share it).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``[robot]`` section builds the robot.
+    """
     return derived(scenario.robot, "_robot", scenario.robot.robot)
 
 
 def estimate_memory(scenario) -> tuple[float, float]:
-    """``(periods, bytes)`` a simulation of ``scenario`` allocates, estimated from its size alone."""
+    """``(periods, bytes)`` a simulation of ``scenario`` allocates, estimated from its size alone.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its robot (joints and task axes), ``trajectory.total_time`` (s) and ``simulation.Ts`` (s).
+    """
     robot = nominal_robot(scenario)
     periods = scenario.trajectory.total_time / scenario.simulation.Ts
     a, b, c = _FLOATS_PER_PERIOD
@@ -389,6 +504,11 @@ def estimate_memory(scenario) -> tuple[float, float]:
 
 def check_memory(scenario) -> None:
     """Refuse, before allocating, a run estimated above ``simulation.memory_limit_mb``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run to check (:func:`estimate_memory`), with its limit in MiB.
 
     Raises
     ------
@@ -479,11 +599,23 @@ class PreparedRun:
         return self.reference.t.size
 
     def replace(self, **changes) -> PreparedRun:
-        """A copy with some parts replaced (e.g. another controller on the same plant)."""
+        """A copy with some parts replaced (e.g. another controller on the same plant).
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name (``controller=...``).
+        """
         return dataclasses.replace(self, **changes)
 
     def logs(self, runs: int | None = None) -> dict[str, np.ndarray]:
-        """Zeroed log arrays for this run (or a leading batch axis of ``runs``)."""
+        """Zeroed log arrays for this run (or a leading batch axis of ``runs``).
+
+        Parameters
+        ----------
+        runs : int, optional
+            Length of a leading batch axis; None: a single run's logs.
+        """
         lead = () if runs is None else (runs,)
         N, n = self.periods, self.n
         return {"x": np.zeros((*lead, N, self.plant.state0.size)), "q_m": np.zeros((*lead, N, n)),
@@ -527,7 +659,19 @@ class PreparedRun:
 
 def loop_arguments(kernels: tuple, arrays: tuple, settings: tuple, logs: dict) -> tuple:
     """The arguments of :func:`closed_loop` (or, with stacked arrays, of the kernel
-    :func:`closed_loop_batch` returns)."""
+    :func:`closed_loop_batch` returns).
+
+    Parameters
+    ----------
+    kernels : tuple
+        :meth:`PreparedRun.kernels`.
+    arrays : tuple
+        :meth:`PreparedRun.arrays` (or each stacked along a batch axis).
+    settings : tuple
+        :meth:`PreparedRun.settings`.
+    logs : dict of str to ndarray
+        :meth:`PreparedRun.logs`, filled in place by the loop.
+    """
     deriv, sense, check, obs_step, ctrl_step, vib_step = kernels
     pp, x0, rp, op, ostate, vhat0, cp, cstate, sp, sst, rows, tau_max, enc, vp, vstate, aux = arrays
     Ts, substeps, delay, oracle, compute_delay = settings
@@ -553,6 +697,11 @@ def command_delay(scenario) -> int:
 
 def prepare(scenario) -> PreparedRun:
     """Build the robot, the reference and every component of ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario (:func:`pkmctl.scenario.load_scenario`).
 
     Raises
     ------
@@ -618,6 +767,13 @@ def model_robot(model, robot):
     """The robot as the controller and the observer model it: ``robot`` with the ``[model]``
     section's base parameters (``robot`` itself when the section is empty).
 
+    Parameters
+    ----------
+    model : ModelConfig
+        The scenario's ``[model]`` section.
+    robot : Robot
+        The nominal robot.
+
     Raises
     ------
     ScenarioError
@@ -641,6 +797,11 @@ def model_robot(model, robot):
 def run_compiled(prepared: PreparedRun) -> dict[str, np.ndarray]:
     """Run the compiled loop on a prepared run; returns the raw logs.
 
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run (:func:`prepare`).
+
     Raises
     ------
     DivergenceError
@@ -657,7 +818,21 @@ def run_compiled(prepared: PreparedRun) -> dict[str, np.ndarray]:
 
 
 def divergence(prepared: PreparedRun, logs: dict, status: int, k: int, code: int):
-    """The :class:`~pkmctl.errors.DivergenceError` saying when and why a run stopped."""
+    """The :class:`~pkmctl.errors.DivergenceError` saying when and why a run stopped.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run.
+    logs : dict of str to ndarray
+        Its raw logs, filled up to period ``k``.
+    status : int
+        The loop's status (:data:`NON_FINITE` or :data:`INVALID_CONFIGURATION`).
+    k : int
+        The period at which the loop stopped.
+    code : int
+        The robot's status code (with :data:`INVALID_CONFIGURATION`).
+    """
     from pkmctl.errors import DivergenceError
 
     why = _WHY.get(status) or f"the robot's configuration {prepared.robot.status_text(code)}"
@@ -689,6 +864,11 @@ def _non_finite_cause(logs: dict, k: int, n: int) -> str | None:
 
 def run_batch(scenarios: list) -> list:
     """Simulate many scenarios with one compiled call per group of compatible runs.
+
+    Parameters
+    ----------
+    scenarios : list of Scenario
+        Validated scenarios; those of equal :meth:`PreparedRun.batch_key` share a call.
 
     Returns
     -------

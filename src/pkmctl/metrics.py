@@ -47,7 +47,15 @@ MOTOR_BAND_MRAD = 0.1
 
 
 def window_slices(t: np.ndarray, windows: np.ndarray) -> list[slice]:
-    """Index ranges of the samples with ``a ≤ t < b`` for each window ``(a, b)`` (``t`` sorted)."""
+    """Index ranges of the samples with ``a ≤ t < b`` for each window ``(a, b)`` (``t`` sorted).
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times, s (increasing).
+    windows : array_like, shape (M, 2)
+        Windows ``(a, b)``, s.
+    """
     lo, hi = _window_bounds(t, windows)
     return [slice(int(a), int(b)) for a, b in zip(lo.tolist(), hi.tolist(), strict=True)]
 
@@ -151,7 +159,15 @@ def columns(a: np.ndarray) -> np.ndarray:
 
 
 def error_peaks(err: np.ndarray, axes: tuple[str, ...]) -> dict[str, list[float]]:
-    """``[min, max]`` of each column of ``err`` (m), returned in mm."""
+    """``[min, max]`` of each column of ``err`` (m), returned in mm.
+
+    Parameters
+    ----------
+    err : ndarray, shape (N, m)
+        Task-space error, m.
+    axes : tuple of str
+        Names of the task axes, one per column of ``err``.
+    """
     return _peaks_of(columns(err), axes)
 
 
@@ -171,6 +187,8 @@ def stop_point_errors(t: np.ndarray, err: np.ndarray, windows: np.ndarray,
         Task-space error, m.
     windows : ndarray, shape (2·cycles, 2)
         Stop windows, alternating first and second stop point, s.
+    axes : tuple of str
+        Names of the task axes, one per column of ``err``.
 
     Returns
     -------
@@ -213,7 +231,15 @@ def _stop_extremes(err, lo, hi):
 
 
 def rms(err: np.ndarray, axes: tuple[str, ...]) -> dict[str, float]:
-    """RMS of each axis of ``err`` (m), in mm."""
+    """RMS of each axis of ``err`` (m), in mm.
+
+    Parameters
+    ----------
+    err : ndarray, shape (N, m)
+        Task-space error, m.
+    axes : tuple of str
+        Names of the task axes, one per column of ``err``.
+    """
     return _rms_of(columns(err), axes)
 
 
@@ -226,7 +252,20 @@ def _percent(value: np.ndarray, amplitude: np.ndarray) -> list:
 
 
 def velocity_estimation(qdot: np.ndarray, vhat: np.ndarray) -> dict[str, list]:
-    """Peak and RMS velocity-estimation error per joint, rad/s and % of ``max |q̇|``."""
+    """Peak and RMS velocity-estimation error per joint, rad/s and % of ``max |q̇|``.
+
+    Parameters
+    ----------
+    qdot : ndarray, shape (N, n)
+        True joint velocity, rad/s.
+    vhat : ndarray, shape (N, n)
+        Its estimate ``q̇̂``, rad/s (same shape).
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ or there is no sample.
+    """
     qdot, vhat = np.asarray(qdot, dtype=float), np.asarray(vhat, dtype=float)
     if qdot.shape != vhat.shape:
         raise ValueError(f"q̇ and its estimate differ in shape: {qdot.shape} and {vhat.shape}")
@@ -238,7 +277,15 @@ def velocity_estimation(qdot: np.ndarray, vhat: np.ndarray) -> dict[str, list]:
 
 
 def saturation(tau_cmd: np.ndarray, tau_max: np.ndarray) -> dict[str, list]:
-    """Fraction of the periods whose command exceeded ``±tau_max``, and the largest command, per joint."""
+    """Fraction of the periods whose command exceeded ``±tau_max``, and the largest command, per joint.
+
+    Parameters
+    ----------
+    tau_cmd : ndarray, shape (N, n)
+        Commanded torque (before saturation), N·m.
+    tau_max : float or ndarray, shape (n,)
+        Torque limit per joint (a scalar: the same for every joint), N·m.
+    """
     tau_cmd = np.asarray(tau_cmd, dtype=float)
     if tau_cmd.shape[0] == 0:
         raise ValueError("no samples")
@@ -253,6 +300,15 @@ def dominant_frequency(x: np.ndarray, Ts: float, fmin: float = 5.0) -> float | N
     The spectrum is zero-padded to at least 1024 points and the peak interpolated by a parabola
     through the log magnitudes of its three bins, so a clean tone is found to a small fraction of
     a bin. None when ``x`` carries no oscillation.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N,)
+        Uniformly sampled signal (any unit).
+    Ts : float
+        Sampling period, s.
+    fmin : float
+        Lowest frequency considered, Hz (excludes the slow trend).
     """
     n = max(1024, 1 << int(np.ceil(np.log2(4 * x.size))))
     window, freqs = _spectrum_grid(x.size, n, Ts)

@@ -55,6 +55,11 @@ def writable_folder(out: str | Path) -> Iterator[Path]:
     A command that acts on the world before it writes (a robot moved) checks its ``--out`` with this
     first, so that its log cannot be lost to a folder it could not have written.
 
+    Parameters
+    ----------
+    out : str or Path
+        The output folder (``--out``); an empty text is refused.
+
     Raises
     ------
     PkmctlError
@@ -81,6 +86,11 @@ def writable_folder(out: str | Path) -> Iterator[Path]:
 @contextlib.contextmanager
 def staged_output(out: str | Path) -> Iterator[Path]:
     """Yield a staging folder inside ``out``; on success move its files into ``out``.
+
+    Parameters
+    ----------
+    out : str or Path
+        The output folder (``--out``), created if needed; an empty text is refused.
 
     Raises
     ------
@@ -111,7 +121,13 @@ def staged_output(out: str | Path) -> Iterator[Path]:
 
 
 def finite_json(data):
-    """``data`` with every non-finite float replaced by None (JSON null), recursively."""
+    """``data`` with every non-finite float replaced by None (JSON null), recursively.
+
+    Parameters
+    ----------
+    data : object
+        Plain data: dicts, lists and tuples (tuples become lists), numbers, texts.
+    """
     if isinstance(data, float):
         return data if math.isfinite(data) else None
     if isinstance(data, dict):
@@ -122,13 +138,31 @@ def finite_json(data):
 
 
 def write_json(path: Path, data) -> Path:
-    """Write ``data`` as indented JSON, non-finite numbers as null (never NaN in a JSON file)."""
+    """Write ``data`` as indented JSON, non-finite numbers as null (never NaN in a JSON file).
+
+    Parameters
+    ----------
+    path : Path
+        The file written (UTF-8); returned.
+    data : object
+        Plain data (:func:`finite_json`).
+    """
     path.write_text(json.dumps(finite_json(data), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     return path
 
 
 def write_csv(path: Path, header: list[str], rows: list[list]) -> Path:
-    """Write a CSV table."""
+    """Write a CSV table.
+
+    Parameters
+    ----------
+    path : Path
+        The file written (UTF-8); returned.
+    header : list of str
+        Column names, the first row.
+    rows : list of list
+        The rows, one value per column.
+    """
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
@@ -137,7 +171,15 @@ def write_csv(path: Path, header: list[str], rows: list[list]) -> Path:
 
 
 def markdown_table(header: list[str], rows: list[list]) -> str:
-    """A GitHub-flavoured Markdown table."""
+    """A GitHub-flavoured Markdown table.
+
+    Parameters
+    ----------
+    header : list of str
+        Column names.
+    rows : list of list
+        The rows; each cell is written as ``str(cell)``, unescaped.
+    """
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"

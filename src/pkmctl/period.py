@@ -107,6 +107,20 @@ ctrl_step, cp, cstate, tau_cmd, sp, sst, X, tau_out
 
 @njit(inline="always")
 def joint_angles(counts, joint_per_count, direction, offset, qm):
-    """Encoder counts to joint angles: ``q_m = direction · Δ · (counts − offset)`` into ``qm``."""
+    """Encoder counts to joint angles: ``q_m = direction · Δ · (counts − offset)`` into ``qm``.
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n,)
+        Encoder counts read from the drives.
+    joint_per_count : ndarray, shape (n,)
+        ``Δ``: joint angle of one count, rad (through the gear).
+    direction : ndarray, shape (n,)
+        ``±1``: the sign of each encoder relative to its joint.
+    offset : ndarray, shape (n,)
+        Counts at ``q = 0``.
+    qm : ndarray, shape (n,)
+        Measured joint angles, rad (written).
+    """
     for i in range(qm.shape[0]):
         qm[i] = direction[i] * joint_per_count[i] * float(counts[i] - offset[i])

@@ -34,7 +34,19 @@ def subplots(nrows: int = 1, ncols: int = 1, **kwargs):
 
 
 def save_figure(fig: Figure, path: Path, svg: bool = False, dpi: int = 130) -> list[Path]:
-    """Write ``fig`` as ``path.png`` (and ``path.svg`` if asked), each atomically; return the files."""
+    """Write ``fig`` as ``path.png`` (and ``path.svg`` if asked), each atomically; return the files.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (laid out tightly before writing).
+    path : Path
+        Output path; its suffix, if any, is replaced (``path.with_suffix``).
+    svg : bool
+        Also write ``path.svg``.
+    dpi : int
+        Resolution of the PNG, dots per inch.
+    """
     fig.tight_layout()
     out = [path.with_suffix(".png")] + ([path.with_suffix(".svg")] if svg else [])
     for target in out:

@@ -273,7 +273,18 @@ class Run:
 
     # -- files ----------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write signals and metadata to ``path`` (``.npz``), atomically; returns the path."""
+        """Write signals and metadata to ``path`` (``.npz``), atomically; returns the path.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file; its suffix, if any, is replaced by ``.npz`` (``path.with_suffix``).
+
+        Raises
+        ------
+        OutputError
+            If a signal has non-finite values (nothing is written).
+        """
         path = Path(path).with_suffix(".npz")
         tmp = path.with_name(path.name + ".part")
         try:
@@ -286,6 +297,11 @@ class Run:
 
     def write_npz(self, fh) -> None:
         """Write signals and metadata as a compressed ``.npz`` into the binary file object ``fh``.
+
+        Parameters
+        ----------
+        fh : binary file object
+            Open for writing (a file, or ``io.BytesIO``); the metadata go in as ``__meta__`` (JSON).
 
         Raises
         ------
@@ -441,7 +457,15 @@ def _task_positions(robot, q: np.ndarray) -> np.ndarray:
 
 
 def run_meta(prepared, ref=None) -> dict:
-    """The JSON-ready description every Run of ``prepared`` carries, simulated or from a robot."""
+    """The JSON-ready description every Run of ``prepared`` carries, simulated or from a robot.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run's scenario, robot, components and limits (:func:`pkmctl.loop.prepare`).
+    ref : Reference, optional
+        The reference of the samples the Run holds (default: the prepared run's whole reference).
+    """
     scenario, robot = prepared.scenario, prepared.robot
     ref = prepared.reference if ref is None else ref
     ctrl, obs = scenario.controller, scenario.observer
@@ -464,7 +488,15 @@ def run_meta(prepared, ref=None) -> dict:
 
 
 def task_positions(robot, q: np.ndarray) -> np.ndarray:
-    """DGM of every row of ``q`` (N, n), m; KinematicsError naming the first singular row."""
+    """DGM of every row of ``q`` (N, n), m; KinematicsError naming the first singular row.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot whose compiled DGM is used.
+    q : ndarray, shape (N, n)
+        Joint angles, rad.
+    """
     return _task_positions(robot, q)
 
 
@@ -472,7 +504,15 @@ def measured_positions(prepared, logs: dict) -> np.ndarray:
     """``DGM(q_m)`` of every period, m: the loop's log of the supervisor's own evaluation when it
     checked every period of the run and never tripped (then every configuration was regular), else
     computed again from the logged joints (raising KinematicsError at the first singular one).
-    Either way the same compiled DGM on the same angles: the same numbers."""
+    Either way the same compiled DGM on the same angles: the same numbers.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run (its robot and supervisor parameters).
+    logs : dict of str to ndarray
+        Its raw logs: ``q_m`` (rad), and ``X_measured`` (m) and ``supervisor_state`` when the loop wrote them.
+    """
     from pkmctl.supervisor import RUN, SupervisorPacked, SupervisorState
 
     sp, sst = prepared.supervisor[0], logs.get("supervisor_state")
@@ -494,7 +534,16 @@ def _column_block(a, lo, hi):
 
 
 def assemble_run(prepared, logs: dict[str, np.ndarray]):
-    """Turn raw logs into a :class:`~pkmctl.run.Run` with task-space signals and metadata."""
+    """Turn raw logs into a :class:`~pkmctl.run.Run` with task-space signals and metadata.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run the logs are of (:func:`pkmctl.loop.prepare`).
+    logs : dict of str to ndarray
+        Its raw logs (:meth:`pkmctl.loop.PreparedRun.logs`, with ``periods`` and ``supervisor_state``
+        as :func:`pkmctl.loop.run_compiled` adds them); cut to the ``periods`` that ran.
+    """
     from pkmctl.supervisor import trip_report
     from pkmctl.vibration.stage import aux_signals
 

@@ -75,7 +75,7 @@ class Scenario:
 
     Parameters
     ----------
-    robot, trajectory, plant, sensor, controller, observer, simulation
+    robot, trajectory, plant, sensor, controller, observer, model, vibration, safety, simulation
         The sections; see the module docstring.
     name : str
         A label for reports and the stem of the output files: letters, digits, ``.``, ``_`` and
@@ -103,7 +103,13 @@ class Scenario:
                                     f"got {type(getattr(self, sec)).__name__}")
 
     def replace(self, **changes) -> Scenario:
-        """A copy with sections replaced (each section validates itself)."""
+        """A copy with sections replaced (each section validates itself).
+
+        Parameters
+        ----------
+        **changes
+            New sections by name (``controller=...``), or a new ``name``.
+        """
         return dataclasses.replace(self, **changes)
 
     def set(self, key: str, value) -> Scenario:
@@ -153,7 +159,13 @@ _FIXED = {"plant": PlantConfig, "sensor": SensorConfig, "model": ModelConfig,
 
 
 def check_name(name) -> str:
-    """Return ``name`` if it is a safe file stem (:data:`NAME_PATTERN`), else raise ScenarioError."""
+    """Return ``name`` if it is a safe file stem (:data:`NAME_PATTERN`), else raise ScenarioError.
+
+    Parameters
+    ----------
+    name : object
+        The scenario name to check (anything but a matching ``str`` is refused).
+    """
     if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise ScenarioError(f"name must be a file stem of letters, digits, '.', '_' or '-' (at most 100, "
                             f"starting with a letter or digit), got {name!r}")
@@ -161,7 +173,16 @@ def check_name(name) -> str:
 
 
 def safe_name(stem: str) -> str:
-    """A file stem turned into a valid scenario name (unsafe characters become ``_``)."""
+    """A file stem turned into a valid scenario name (unsafe characters become ``_``).
+
+    Leading ``.``, ``_`` and ``-`` are dropped and the name cut to 100 characters; an empty result
+    is ``"scenario"``.
+
+    Parameters
+    ----------
+    stem : str
+        The file stem (e.g. of the scenario file).
+    """
     name = re.sub(r"[^A-Za-z0-9._-]", "_", stem).lstrip("._-")[:100]
     return name or "scenario"
 
@@ -203,7 +224,20 @@ def _toml_value(v) -> str:
 
 
 def section_class(section: str, body: dict):
-    """The class of ``section`` for the data ``body`` (the kind's class for kinded sections)."""
+    """The class of ``section`` for the data ``body`` (the kind's class for kinded sections).
+
+    Parameters
+    ----------
+    section : str
+        The section's name (``"controller"``, ``"plant"``, ...).
+    body : dict
+        The section's data; its ``kind`` (the section's default kind when absent) selects the class.
+
+    Raises
+    ------
+    ScenarioError
+        If the kind is not one of the section's registry.
+    """
     if section not in _REGISTRIES:
         return _FIXED[section]
     registry = _REGISTRIES[section]
@@ -214,7 +248,18 @@ def section_class(section: str, body: dict):
 
 
 def scenario_from_dict(data: dict) -> Scenario:
-    """Build and validate a :class:`Scenario` from nested plain data (a parsed TOML file)."""
+    """Build and validate a :class:`Scenario` from nested plain data (a parsed TOML file).
+
+    Parameters
+    ----------
+    data : dict
+        ``{"name": ..., section: {key: value}}``; a section left out takes its defaults.
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown section or an invalid key or value.
+    """
     if not isinstance(data, dict):
         raise ScenarioError(f"a scenario must be a table of sections, got {data!r}")
     data = dict(data)
@@ -276,7 +321,15 @@ def _section(cls, body: dict, sec: str):
 
 
 def unit_of(key: str, data: dict | None = None) -> str:
-    """The unit of ``section.key`` (for the section's kind in ``data``), ``""`` if none or unknown."""
+    """The unit of ``section.key`` (for the section's kind in ``data``), ``""`` if none or unknown.
+
+    Parameters
+    ----------
+    key : str
+        ``section.key``.
+    data : dict, optional
+        The scenario's data (its kinds).
+    """
     try:
         section, name = split_key(key)
         f = fields_by_key(section_class(section, (data or {}).get(section, {}))).get(name)
@@ -316,7 +369,18 @@ def numeric_kind(key: str, data: dict | None = None) -> type:
 
 
 def parse_override(text: str) -> tuple[str, object]:
-    """Parse ``section.key=value`` (value in TOML syntax, or a bare word taken as a string)."""
+    """Parse ``section.key=value`` (value in TOML syntax, or a bare word taken as a string).
+
+    Parameters
+    ----------
+    text : str
+        One ``--set`` argument.
+
+    Raises
+    ------
+    ScenarioError
+        If ``text`` has no ``=`` or no ``.`` before it.
+    """
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise ScenarioError(f"--set expects section.key=value, got {text!r}")
     lhs, rhs = text.split("=", 1)
@@ -324,7 +388,13 @@ def parse_override(text: str) -> tuple[str, object]:
 
 
 def parse_value(text: str):
-    """A value written on the command line: TOML syntax, or a bare word taken as a string."""
+    """A value written on the command line: TOML syntax, or a bare word taken as a string.
+
+    Parameters
+    ----------
+    text : str
+        The value's text (surrounding blanks ignored).
+    """
     try:
         return tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -332,7 +402,18 @@ def parse_value(text: str):
 
 
 def split_key(key: str) -> tuple[str, str]:
-    """``section.key`` → ``(section, key)``, the section checked."""
+    """``section.key`` → ``(section, key)``, the section checked.
+
+    Parameters
+    ----------
+    key : str
+        ``section.key``, exactly one dot, both parts non-empty.
+
+    Raises
+    ------
+    ScenarioError
+        If ``key`` is not of that form or names an unknown section.
+    """
     if not isinstance(key, str) or key.count(".") != 1 or not all(key.split(".")):
         raise ScenarioError(f"expected section.key, got {key!r}")
     section, name = key.split(".")
@@ -407,7 +488,15 @@ def _change_kind(data: dict, section: str, kind) -> list[str]:
 
 
 def apply_overrides(data: dict, overrides: list[str]) -> tuple[dict, list[str]]:
-    """Scenario data with ``--set section.key=value`` texts applied; see :func:`set_keys`."""
+    """Scenario data with ``--set section.key=value`` texts applied; see :func:`set_keys`.
+
+    Parameters
+    ----------
+    data : dict
+        Scenario data (not modified).
+    overrides : list of str
+        ``section.key=value`` texts (:func:`parse_override`).
+    """
     return set_keys(data, [parse_override(text) for text in overrides])
 
 
@@ -419,6 +508,11 @@ def shipped_scenarios() -> list[str]:
 
 def resolve_scenario(path: str | Path) -> Path:
     """A scenario file's path: ``path`` itself, or the shipped scenario of that name.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, or a shipped scenario's name (a bare name without suffix, e.g. ``table4_dm``).
 
     Raises
     ------
@@ -442,6 +536,11 @@ def resolve_scenario(path: str | Path) -> Path:
 
 def read_scenario_file(path: Path) -> dict:
     """The parsed TOML of a scenario file, at most :data:`MAX_FILE_BYTES` read.
+
+    Parameters
+    ----------
+    path : Path
+        The file (UTF-8 TOML, nesting at most :data:`MAX_DEPTH` levels).
 
     Raises
     ------
@@ -487,6 +586,15 @@ def _depth(value, level: int = 0) -> int:
 def load_scenario(path: str | Path, overrides: list[str] | None = None, layers=()) -> Scenario:
     """Read a scenario (a file or a shipped scenario's name), apply ``layers`` and ``--set``
     overrides, validate (:func:`load_scenario_data`).
+
+    Parameters
+    ----------
+    path : str or Path
+        A scenario file, or a shipped scenario's name.
+    overrides : list of str, optional
+        ``section.key=value`` texts (``--set``), applied last.
+    layers : sequence of str or Path
+        Files of sections (or shipped overlays' names) laid over the scenario in order (``--with``).
 
     Raises
     ------

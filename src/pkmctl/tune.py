@@ -68,7 +68,18 @@ class Param:
 
 
 def parse_param(text: str) -> Param:
-    """``section.key=low:high`` → :class:`Param`."""
+    """``section.key=low:high`` → :class:`Param`.
+
+    Parameters
+    ----------
+    text : str
+        One ``--param`` argument; the bounds are finite numbers with ``low < high``, in the key's unit.
+
+    Raises
+    ------
+    ScenarioError
+        If the text is not of that form or the bounds are not finite and increasing.
+    """
     m = re.fullmatch(r"\s*([A-Za-z_]\w*\.[A-Za-z_]\w*)\s*=\s*([^:]+):([^:]+)\s*", text)
     try:
         p = Param(m[1], float(m[2]), float(m[3])) if m else None
@@ -127,7 +138,13 @@ class NamedMetric:
     meaning: str
 
     def value(self, row: Mapping) -> float | None:
-        """The largest magnitude over the matching columns; None if there is none or one is not finite."""
+        """The largest magnitude over the matching columns; None if there is none or one is not finite.
+
+        Parameters
+        ----------
+        row : Mapping
+            A flat sweep row (column → value), values in the columns' units.
+        """
         values = [row[k] for k in row if re.fullmatch(self.pattern, k)]
         if not values or not all(_finite(v) for v in values):
             return None
@@ -177,7 +194,15 @@ def check_metric_name(name: str, what: str) -> str:
 
 
 def metric_value(row: Mapping, name: str) -> float | None:
-    """The value of metric ``name`` (named or flat column) in a sweep row; None if absent or not finite."""
+    """The value of metric ``name`` (named or flat column) in a sweep row; None if absent or not finite.
+
+    Parameters
+    ----------
+    row : Mapping
+        A flat sweep row (column → value).
+    name : str
+        A key of :data:`NAMED_METRICS` or a flat metric column.
+    """
     if name in NAMED_METRICS:
         return NAMED_METRICS[name].value(row)
     value = row.get(name)
@@ -185,7 +210,13 @@ def metric_value(row: Mapping, name: str) -> float | None:
 
 
 def metric_unit(name: str) -> str:
-    """The unit of a metric: a named one's, or a flat column's from its unit suffix (``_mm``, ``_Nm``, …)."""
+    """The unit of a metric: a named one's, or a flat column's from its unit suffix (``_mm``, ``_Nm``, …).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`NAMED_METRICS` or a flat metric column (``""`` returned for no known suffix).
+    """
     if name in NAMED_METRICS:
         return NAMED_METRICS[name].unit
     for suffix, unit in (("_mm", "mm"), ("_Nm", "N·m"), ("_percent", "%"), ("_rad_s", "rad/s"),
@@ -225,11 +256,23 @@ class Constraint:
         return f"{self.metric}{self.op}{self.bound:g}"
 
     def worst(self, values: list[float]) -> float:
-        """The worst of the values over the variations: the largest for ``<=``, the smallest for ``>=``."""
+        """The worst of the values over the variations: the largest for ``<=``, the smallest for ``>=``.
+
+        Parameters
+        ----------
+        values : list of float
+            The metric's value in each variation, in its unit.
+        """
         return max(values) if self.op == "<=" else min(values)
 
     def violation(self, value: float) -> float:
-        """How far ``value`` is beyond the bound, relative to ``|bound|`` (absolute if the bound is 0)."""
+        """How far ``value`` is beyond the bound, relative to ``|bound|`` (absolute if the bound is 0).
+
+        Parameters
+        ----------
+        value : float
+            The metric's (worst) value, in its unit; 0 returned when it satisfies the bound.
+        """
         over = value - self.bound if self.op == "<=" else self.bound - value
         return max(0.0, over) / (abs(self.bound) or 1.0)
 
@@ -244,6 +287,11 @@ _CONSTRAINT = re.compile(r"\s*([^<>=\s]+)\s*(<=|>=)\s*([^<>=]*?)\s*")
 
 def parse_constraint(text: str) -> Constraint:
     """``METRIC<=BOUND`` or ``METRIC>=BOUND`` → :class:`Constraint` (e.g. ``peak_torque<=400``).
+
+    Parameters
+    ----------
+    text : str
+        One ``--constraint`` argument; the bound is in the metric's unit.
 
     Raises
     ------
@@ -306,7 +354,13 @@ def parse_worst_case(texts: Iterable[str]) -> list[dict]:
 
 
 def describe(point: Mapping) -> str:
-    """A variation as text: ``plant.payload=1, plant.coulomb=[2, 2]`` (``nominal`` when empty)."""
+    """A variation as text: ``plant.payload=1, plant.coulomb=[2, 2]`` (``nominal`` when empty).
+
+    Parameters
+    ----------
+    point : Mapping
+        One override set, ``{"section.key": value}``.
+    """
     text = ", ".join(f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in point.items())
     return text or "nominal"
 
@@ -394,7 +448,13 @@ class Evaluation:
         return float(self.value)
 
     def why_infeasible(self, constraints: list[Constraint]) -> str:
-        """The failure, or the violated constraints with their worst values ("" when feasible)."""
+        """The failure, or the violated constraints with their worst values ("" when feasible).
+
+        Parameters
+        ----------
+        constraints : list of Constraint
+            The constraints this evaluation was scored with (their texts key :attr:`worst`).
+        """
         if self.failure:
             return self.failure
         return "; ".join(f"{c.metric} = {self.worst[c.text]:.4g}{_unit(c.metric)} violates {c.text}"
@@ -470,13 +530,25 @@ class Objective:
         self.variations = variations if variations is not None else [{}]
 
     def rows(self, x) -> list[dict]:
-        """The sweep rows of the runs at ``x``, one per variation (one compiled batch)."""
+        """The sweep rows of the runs at ``x``, one per variation (one compiled batch).
+
+        Parameters
+        ----------
+        x : array_like
+            The candidate: one value per tuned key, in :attr:`keys`' order and the keys' units.
+        """
         candidate = dict(zip(self.keys, map(float, x), strict=True))
         items = [(i, {**candidate, **point}) for i, point in enumerate(self.variations)]
         return run_chunk(self.base, items, threads=1)
 
     def evaluate(self, x) -> Evaluation:
-        """The candidate ``x`` run and scored over every variation."""
+        """The candidate ``x`` run and scored over every variation.
+
+        Parameters
+        ----------
+        x : array_like
+            The candidate: one value per tuned key, in :attr:`keys`' order and the keys' units.
+        """
         return evaluate(self.rows(x), self.variations, self.metric, self.constraints)
 
     def __call__(self, x) -> float:
@@ -658,7 +730,13 @@ def _lookup(data: dict, key: str):
 
 
 def to_json(result: TuneResult) -> dict:
-    """Everything ``tune.json`` records: settings, constraints, worst-case set, both evaluations."""
+    """Everything ``tune.json`` records: settings, constraints, worst-case set, both evaluations.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The outcome of :func:`tune`.
+    """
     return {
         "metric": result.metric, "metric_unit": metric_unit(result.metric),
         "params": [p.__dict__ for p in result.params],
@@ -680,6 +758,20 @@ def write_outputs(result: TuneResult, base: dict, out: Path) -> list[Path]:
 
     A ``tuned.toml`` worse than the scenario it started from (infeasible, or an objective not strictly
     lower than a feasible baseline's) is never written.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The outcome of :func:`tune`.
+    base : dict
+        The base scenario data the tuning started from (``tuned.toml`` is it with the optimum set).
+    out : Path
+        The output folder (existing).
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     from pkmctl.output import write_json
     from pkmctl.scenario import scenario_from_dict, set_keys
