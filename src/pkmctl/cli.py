@@ -60,16 +60,7 @@ def reproduce(
         help="Experiment: " + ", ".join(EXPERIMENTS) + ", or all (every one, and the report).")] = "all",
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
 ) -> None:
-    """Reproduce the paper: tables (Markdown, CSV), metrics (JSON), figures (PNG), report (all).
-
-    \f
-    Parameters
-    ----------
-    experiment : str
-        A name of :data:`pkmctl.experiments.EXPERIMENTS`, or ``"all"`` (every one, then the report).
-    out : Path
-        Output folder (staged: nothing half-written is left in it).
-    """
+    """Reproduce the paper: tables (Markdown, CSV), metrics (JSON), figures (PNG), report (all)."""
     from pkmctl.experiments import report
     from pkmctl.output import staged_output
 
@@ -131,28 +122,7 @@ def run(
              "for a demonstration; 127.0.0.1 unless HOST is given (see docs/runs.md).")] = None,
     live_rate: Annotated[float, typer.Option(callback=LIVE_RATE, help=LIVE_RATE_HELP)] = 200.0,
 ) -> None:
-    """Run one scenario; write its signals (.npz, .mcap), metrics (JSON), scenario (TOML) and figures.
-
-    \f
-    Parameters
-    ----------
-    scenario : str
-        A TOML file, or a shipped scenario's name.
-    out : Path
-        Output folder (staged).
-    set_ : list of str, optional
-        ``--set section.key=value`` overrides, applied last.
-    with_ : list of Path, optional
-        ``--with`` files of sections (or shipped overlays' names) laid over the scenario first.
-    json_ : bool
-        ``--json``: print the metrics as JSON on stdout instead of the one-line summary.
-    log_format : str
-        Formats of the run's log: ``npz``, ``mcap`` or ``npz,mcap``.
-    live : str, optional
-        ``[HOST:]PORT`` of a live stream the run is then played back on, at real time.
-    live_rate : float
-        Records per second of the live stream, Hz.
-    """
+    """Run one scenario; write its signals (.npz, .mcap), metrics (JSON), scenario (TOML) and figures."""
     from pkmctl.output import finite_json, staged_output, write_json
     from pkmctl.scenario import load_scenario_data, scenario_from_dict
     from pkmctl.simulation import simulate
@@ -207,36 +177,7 @@ def sweep(
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
     with_: Annotated[list[Path] | None, typer.Option("--with", help=WITH_HELP)] = None,
 ) -> None:
-    """Sweep parameters or sample them (Monte Carlo); one row per run in DIR/sweep.parquet.
-
-    \f
-    Parameters
-    ----------
-    scenario : str
-        The base scenario: a TOML file, or a shipped scenario's name.
-    out : Path
-        Output folder; the same command run again resumes from the rows it holds.
-    grid : list of str, optional
-        ``section.key=v1,v2,...`` or ``section.key=start:stop:count`` axes, combined as a product.
-    sample : list of str, optional
-        ``section.key=uniform(a,b)`` or ``section.key=normal(m,s)`` draws (Monte Carlo).
-    n : int
-        Monte Carlo draws per grid point (used only with ``sample``).
-    seed : int
-        Seed of the Monte Carlo draws.
-    workers : int
-        Local worker processes.
-    scheduler : str, optional
-        A Dask scheduler, ``tcp://HOST:PORT`` or ``tls://HOST:PORT``, instead of local processes.
-    tls_ca_file, tls_cert, tls_key : str, optional
-        CA certificate, client certificate and client key for a ``tls://`` scheduler.
-    keep_signals : bool
-        Also save every run's signals (``.npz``).
-    set_ : list of str, optional
-        ``--set section.key=value`` overrides of the base scenario.
-    with_ : list of Path, optional
-        ``--with`` files of sections laid over the base scenario first.
-    """
+    """Sweep parameters or sample them (Monte Carlo); one row per run in DIR/sweep.parquet."""
     from rich.progress import MofNCompleteColumn, TimeRemainingColumn
 
     from pkmctl import sweep as sweeps
@@ -298,17 +239,7 @@ def report(
         help="Saved runs (.npz or .mcap): simulations or robot logs.")],
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("report"),
 ) -> None:
-    """A Table-4-like table of saved runs, side by side, and their timing (report.md, report.csv).
-
-    \f
-    Parameters
-    ----------
-    runs : list of Path
-        Saved runs (``.npz`` or ``.mcap``), named in the table by their file stem (by the whole path
-        when two stems are alike).
-    out : Path
-        Output folder (staged).
-    """
+    """A Table-4-like table of saved runs, side by side, and their timing (report.md, report.csv)."""
     from pkmctl.experiments import run_report
     from pkmctl.output import staged_output
     from pkmctl.run import Run
@@ -355,22 +286,7 @@ def stability(
     box: Annotated[str | None, typer.Option(
         help="Also bound the inertia over a workspace box: x_min,x_max,z_min,z_max in m.")] = None,
 ) -> None:
-    """Section 5: Figure 8's numbers (38)–(41), Proposition 1's assumptions, bound (57) vs simulation.
-
-    \f
-    Parameters
-    ----------
-    scenario : Path, optional
-        A Dual Mode scenario (TOML); default: the shipped Table 4 DM scenario.
-    out : Path
-        Output folder (staged).
-    set_ : list of str, optional
-        ``--set section.key=value`` overrides.
-    json_ : bool
-        ``--json``: print the numbers as JSON on stdout instead of the summary.
-    box : str, optional
-        ``x_min,x_max,z_min,z_max`` (m) of a workspace box to bound the inertia over as well.
-    """
+    """Section 5: Figure 8's numbers (38)–(41), Proposition 1's assumptions, bound (57) vs simulation."""
     from pkmctl.experiments import paper_scenario
     from pkmctl.experiments import stability as report
     from pkmctl.output import staged_output
