@@ -108,7 +108,13 @@ def run(duration: float = 60.0, repeats: int = 3, progress=None) -> dict:
 
 
 def markdown(report: dict) -> str:
-    """The measurements as a Markdown table."""
+    """The measurements as a Markdown table.
+
+    Parameters
+    ----------
+    report : dict
+        What :func:`run` returned (``duration_s``, ``repeats``, ``files``, ``cpus``, ``load_average``).
+    """
     from pkmctl.output import markdown_table
 
     rows = [

@@ -57,7 +57,19 @@ def compile_times() -> dict[str, float]:
 
 
 def integration_error(prepared, logs: dict, fine_substeps: int = 256) -> float:
-    """Max joint-angle difference (rad) between the default substeps and a fine replay."""
+    """Max joint-angle difference (rad) between the default substeps and a fine replay.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The prepared closed loop (:func:`pkmctl.loop.prepare`): its plant, joints ``n``, sampling
+        period ``Ts`` (s) and default substeps.
+    logs : dict
+        The logs of its compiled run (:func:`pkmctl.loop.run_compiled`); the torques held over each
+        period (``tau_all`` after the first ``n`` columns, N·m) are replayed.
+    fine_substeps : int
+        RK4 substeps per sampling period of the reference replay.
+    """
     plant, n = prepared.plant, prepared.n
     tau = logs["tau_all"][:, n:]
     Ts = prepared.scenario.simulation.Ts
@@ -106,7 +118,23 @@ class PeakMemory:
 
 
 def batch_throughput(runs: int, mode: str) -> dict:
-    """Run a Monte Carlo sweep of ``runs`` Table 4 DM runs in ``mode``; periods per second."""
+    """Run a Monte Carlo sweep of ``runs`` Table 4 DM runs in ``mode``; periods per second.
+
+    Parameters
+    ----------
+    runs : int
+        Points of the sweep (plate payload uniform in [0, 1.5] kg, seed 0).
+    mode : str
+        ``"serial"`` (one process, one Numba thread), ``"prange"`` (one process, Numba's threads),
+        ``"processes"`` (one local worker process per core) or ``"dask"`` (a local Dask cluster of
+        one single-threaded worker process per core).
+
+    Returns
+    -------
+    dict
+        ``mode``, ``runs``, ``failed``, ``seconds`` (wall time, s), ``workers`` (how they started),
+        ``periods_per_s``, ``peak_rss_MiB``, ``cores_used`` and the :func:`steady_rate` figures.
+    """
     import numba
 
     from pkmctl.sweep import SweepSpec, run_sweep
@@ -211,7 +239,16 @@ def steady_rate(marks: list[tuple[float, int]], t0: float, t1: float, workers: i
 
 
 def run(repeats: int = 15, compile_check: bool = True) -> dict:
-    """Measure; returns a JSON-ready dict of the figures described in the module docstring."""
+    """Measure; returns a JSON-ready dict of the figures described in the module docstring.
+
+    Parameters
+    ----------
+    repeats : int
+        Timed runs of the compiled loop, and of :func:`~pkmctl.loop.simulate` (medians reported).
+    compile_check : bool
+        Also time import + one simulation in two fresh processes, cold and warm Numba cache
+        (:func:`compile_times`).
+    """
     scenario = load_scenario("table4_dm")
     prepared = prepare(scenario)
     logs = run_compiled(prepared)
@@ -243,7 +280,13 @@ def run(repeats: int = 15, compile_check: bool = True) -> dict:
 def loop_cost_us(repeats: int = 15) -> float:
     """Median cost of the Table 4 closed loop, µs per period, over ``repeats`` runs (measured again
     after the batches: a disturbance of a few tens of ms during the first measurement, which takes
-    about 40 ms, would otherwise skew every ratio against it)."""
+    about 40 ms, would otherwise skew every ratio against it).
+
+    Parameters
+    ----------
+    repeats : int
+        Timed runs of the compiled loop, after one untimed run.
+    """
     prepared = prepare(load_scenario("table4_dm"))
     run_compiled(prepared)
     return 1e6 * float(np.median(_loop_times(prepared, repeats))) / prepared.periods
@@ -275,6 +318,18 @@ def period_compute(repeats: int = 15, name: str = "table4_dm") -> dict:
 
     The period kernel the runtime calls (:func:`pkmctl.period.control_period`) runs over the
     measurements of a simulated Table 4 run, with the supervisor acting; median of ``repeats``.
+
+    Parameters
+    ----------
+    repeats : int
+        Timed passes over the run's periods, after one untimed pass.
+    name : str
+        The bundled scenario whose run is replayed.
+
+    Returns
+    -------
+    dict
+        ``per_period_ns_median`` (ns), ``periods`` (per pass) and ``what``.
     """
     from pkmctl.runtime.kernel import bind
 

@@ -94,7 +94,13 @@ the stop, not the pacing."""
 
 
 def cycles_for(duration: float) -> int:
-    """Pick-and-place cycles of the benchmark's reference lasting at least ``duration`` s (at least 1)."""
+    """Pick-and-place cycles of the benchmark's reference lasting at least ``duration`` s (at least 1).
+
+    Parameters
+    ----------
+    duration : float
+        The experiment's wanted length, s.
+    """
     from pkmctl.scenario import load_scenario
 
     cycle = load_scenario(SCENARIO, list(MOTION)).trajectory.cycle_time
@@ -226,7 +232,7 @@ def run_configuration(transport: str, pacing: str, duration: float, live: bool =
     Parameters
     ----------
     transport : str
-        ``"shm"`` or ``"udp"``.
+        ``"shm"``, ``"udp"`` or ``"ethercat"`` (as root: see :class:`BenchRobot`).
     pacing : str
         ``"sleep"`` (sleep + spin), ``"busy"`` (busy-wait) or ``"fifo"`` (``SCHED_FIFO``, sleep + spin).
     duration : float
@@ -442,7 +448,21 @@ FLOOR_SECONDS = 10.0
 
 def machine_floor(duration: float, progress=None) -> list[dict]:
     """The latency floor (:func:`pkmctl.runtime.latency.spin_floor`) of the controller's and the
-    robot's CPUs, each measured alone for ``min(duration, FLOOR_SECONDS)`` s before the runs."""
+    robot's CPUs, each measured alone for ``min(duration, FLOOR_SECONDS)`` s before the runs.
+
+    Parameters
+    ----------
+    duration : float
+        Length of each configuration's experiment, s (bounds each CPU's measurement).
+    progress : callable, optional
+        ``progress(text)`` before each CPU's measurement.
+
+    Returns
+    -------
+    list of dict
+        One :func:`~pkmctl.runtime.latency.spin_floor` result per CPU (one, None, when the process
+        may use a single CPU).
+    """
     from pkmctl.runtime.latency import spin_floor
 
     seconds = min(duration, FLOOR_SECONDS)
@@ -486,7 +506,13 @@ def outcome_text(r: dict) -> str:
 
 
 def table_rows(report: dict) -> list[list[str]]:
-    """One row per configuration of :func:`run`'s report (the columns of :data:`TABLE_HEADER`)."""
+    """One row per configuration of :func:`run`'s report (the columns of :data:`TABLE_HEADER`).
+
+    Parameters
+    ----------
+    report : dict
+        What :func:`run` returned; its ``runs`` make the rows (a failed one: dashes and its error).
+    """
     rows = []
     for r in report["runs"]:
         pacing = r["pacing_text"] + (" + live" if r.get("live") else "")
@@ -503,7 +529,13 @@ def table_rows(report: dict) -> list[list[str]]:
 
 
 def markdown(report: dict) -> str:
-    """The report as Markdown: the machine, the table, the compiled compute."""
+    """The report as Markdown: the machine, the table, the compiled compute.
+
+    Parameters
+    ----------
+    report : dict
+        What :func:`run` returned.
+    """
     from pkmctl.output import markdown_table
 
     before, after = report["machine_before"], report["machine_after"]
@@ -521,7 +553,13 @@ def markdown(report: dict) -> str:
 
 
 def service_text(report: dict) -> str:
-    """How fast the virtual EtherCAT drives answered a cycle's frame, per ``ethercat`` run (Markdown)."""
+    """How fast the virtual EtherCAT drives answered a cycle's frame, per ``ethercat`` run (Markdown).
+
+    Parameters
+    ----------
+    report : dict
+        What :func:`run` returned (empty text without an ``ethercat`` run that reported its frames).
+    """
     lines = []
     for r in report["runs"]:
         s = (r.get("robot") or {}).get("frame_service_us")
@@ -535,7 +573,13 @@ def service_text(report: dict) -> str:
 
 
 def live_text(report: dict) -> str:
-    """The live stream's comparison as Markdown (empty without ``--live``)."""
+    """The live stream's comparison as Markdown (empty without ``--live``).
+
+    Parameters
+    ----------
+    report : dict
+        What :func:`run` returned; with ``live``, its ``record_cost`` and ``live`` entries are shown.
+    """
     if "live" not in report:
         return ""
     cost = report["record_cost"]
@@ -562,7 +606,13 @@ def live_text(report: dict) -> str:
 
 
 def floor_text(floor: list[dict]) -> str:
-    """The machine's latency floor as Markdown (one line per CPU measured)."""
+    """The machine's latency floor as Markdown (one line per CPU measured).
+
+    Parameters
+    ----------
+    floor : list of dict
+        :func:`machine_floor`'s results.
+    """
     lines = []
     for f in floor:
         g = f["gaps_over_us"]

@@ -30,7 +30,13 @@ FIT_HELP = "'robot' frames the whole robot; 'path' zooms on the path and the mag
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``animate`` to ``app``."""
+    """Add ``animate`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(animate)
 
 

@@ -21,7 +21,13 @@ BATCH_MODES = ("serial", "prange", "processes", "dask")
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``bench`` to ``app``."""
+    """Add ``bench`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(bench)
 
 

@@ -35,7 +35,13 @@ TO_METRICS_HELP = (
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``calibrate`` to ``app``."""
+    """Add ``calibrate`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(calibrate)
 
 

@@ -35,7 +35,13 @@ TLS_KEY = "Client private key for a tls:// scheduler."
 
 
 def say(text: str) -> None:
-    """One line on stderr, printed as is (no markup)."""
+    """One line on stderr, printed as is (no markup).
+
+    Parameters
+    ----------
+    text : str
+        The message (soft-wrapped: never broken into several lines by the console).
+    """
     console.print(text, markup=False, soft_wrap=True)
 
 

@@ -16,7 +16,13 @@ ORDER = 70
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``convert`` to ``app``."""
+    """Add ``convert`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(convert)
 
 

@@ -21,7 +21,13 @@ MIN_HARMONICS = 2
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``excite`` and ``identify`` to ``app``."""
+    """Add ``excite`` and ``identify`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(excite)
     app.command()(identify)
 

@@ -42,7 +42,13 @@ ROBOT_HELP = "The robot: local, shm://NAME, udp://HOST:PORT or ethercat://IFACE 
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``rt`` and ``robot-sim`` to ``app``."""
+    """Add ``rt`` and ``robot-sim`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(rt)
     app.command("robot-sim")(robot_sim)
 

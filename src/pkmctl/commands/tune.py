@@ -37,7 +37,13 @@ WORST_CASE_HELP = ("section.key=v1,v2,... or section.key=start:stop:count (repea
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``tune`` to ``app``."""
+    """Add ``tune`` to ``app``.
+
+    Parameters
+    ----------
+    app : typer.Typer
+        The ``pkmctl`` application (:mod:`pkmctl.cli`).
+    """
     app.command()(tune)
 
 

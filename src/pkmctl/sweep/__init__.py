@@ -52,7 +52,21 @@ class SweepResult:
 
 
 def check_size(spec: SweepSpec, base_scenario) -> None:
-    """Refuse a sweep whose table would exceed the base scenario's memory limit, with the figure."""
+    """Refuse a sweep whose table would exceed the base scenario's memory limit, with the figure.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The points (their number and the swept keys fix the table's size, about
+        ``ROW_BYTES + 64`` bytes per swept key for each point).
+    base_scenario : Scenario
+        The validated base scenario, whose ``simulation.memory_limit_mb`` (MiB) bounds the table.
+
+    Raises
+    ------
+    SetupError
+        If the table would take more than the limit.
+    """
     limit = base_scenario.simulation.memory_limit_mb
     need = spec.size * (ROW_BYTES + 64 * len(spec.keys())) / 2**20
     if need > limit:

@@ -87,7 +87,26 @@ class LocalExecutor:
     def map_chunks(self, base: dict, chunks: list, log_dir: str | None, signals_dir: str | None,
                    meanwhile: Callable[[], object] | None = None) -> Iterator[list[dict]]:
         """Run chunks, yielding each one's rows as it completes; ``meanwhile()`` is called once the
-        workers run (not with one process: it would take the runs' time)."""
+        workers run (not with one process: it would take the runs' time).
+
+        Parameters
+        ----------
+        base : dict
+            Base scenario data.
+        chunks : list of list of (int, dict)
+            The chunks, each a list of ``(run_id, point)`` pairs (:func:`~pkmctl.sweep.runs.run_chunk`).
+        log_dir : str or None
+            Folder where each worker appends the rows of its chunks as they finish (None: not logged).
+        signals_dir : str or None
+            Folder where each finished run's signals are saved (None: not saved).
+        meanwhile : callable, optional
+            Called without arguments once the workers run (with one process: never).
+
+        Yields
+        ------
+        list of dict
+            The rows of one chunk, in the order the chunks complete.
+        """
         if self.workers == 1:  # one process: the batch uses every core through Numba's threads
             for chunk in chunks:
                 yield run_chunk(base, chunk, log_dir, signals_dir)
@@ -118,7 +137,15 @@ class LocalExecutor:
             pool.join()
 
     def map(self, func: Callable, items: Iterable) -> list:
-        """``[func(x) for x in items]`` across the workers, in order (for the optimiser)."""
+        """``[func(x) for x in items]`` across the workers, in order (for the optimiser).
+
+        Parameters
+        ----------
+        func : callable
+            Function of one item; with several workers it must pickle (a module-level function).
+        items : iterable
+            The arguments, one call each.
+        """
         items = list(items)
         if self.workers == 1:
             return [func(x) for x in items]
@@ -165,6 +192,20 @@ class TLS:
 
 def probe_scheduler(address: str, security, timeout: float = CONNECT_TIMEOUT) -> dict:
     """Connect to ``address`` and ask for the scheduler's identity, within ``timeout`` seconds.
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://HOST:PORT`` or ``tls://HOST:PORT``, checked by :func:`check_address`.
+    security : distributed.security.Security
+        The connection's certificates (:meth:`TLS.security`).
+    timeout : float
+        Seconds allowed for the TCP connection and, again, for the identity exchange.
+
+    Returns
+    -------
+    dict
+        The scheduler's identity (``"type": "Scheduler"``, its address, its workers).
 
     Raises
     ------
@@ -296,7 +337,27 @@ class DaskExecutor:
 
     def map_chunks(self, base, chunks, log_dir, signals_dir, meanwhile=None) -> Iterator[list[dict]]:
         """Submit every chunk; yield each one's rows as it completes (the client logs them);
-        ``meanwhile()`` is called once they are submitted."""
+        ``meanwhile()`` is called once they are submitted.
+
+        Parameters
+        ----------
+        base : dict
+            Base scenario data.
+        chunks : list of list of (int, dict)
+            The chunks, each a list of ``(run_id, point)`` pairs, one task each.
+        log_dir : str or None
+            Unused: the workers log nothing, the client logs the rows it receives.
+        signals_dir : str or None
+            If not None, each worker returns its runs' signals in their rows (``"__signals__"``) for
+            the client to save there.
+        meanwhile : callable, optional
+            Called without arguments once every chunk is submitted.
+
+        Yields
+        ------
+        list of dict
+            The rows of one chunk, in the order the chunks complete.
+        """
         from distributed import as_completed
 
         futures = [self.client.submit(run_chunk, base, c, None, None, 1, pure=False,
@@ -307,7 +368,15 @@ class DaskExecutor:
             yield fut.result()
 
     def map(self, func: Callable, items: Iterable) -> list:
-        """``[func(x) for x in items]`` on the cluster, in order."""
+        """``[func(x) for x in items]`` on the cluster, in order.
+
+        Parameters
+        ----------
+        func : callable
+            Function of one item, sent to the workers (it must pickle).
+        items : iterable
+            The arguments, one task each.
+        """
         futures = self.client.map(func, list(items), pure=False)
         return self.client.gather(futures)
 
@@ -317,5 +386,15 @@ class DaskExecutor:
 
 
 def executor(workers: int = 1, scheduler: str | None = None, tls: TLS | None = None):
-    """A :class:`DaskExecutor` if ``scheduler`` is given, else a :class:`LocalExecutor`."""
+    """A :class:`DaskExecutor` if ``scheduler`` is given, else a :class:`LocalExecutor`.
+
+    Parameters
+    ----------
+    workers : int
+        Local processes (ignored with a scheduler: the cluster's threads are its workers).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` of a Dask scheduler.
+    tls : TLS, optional
+        Certificates for a ``tls://`` scheduler.
+    """
     return DaskExecutor(scheduler, tls) if scheduler else LocalExecutor(workers)

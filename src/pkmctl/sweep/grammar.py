@@ -32,7 +32,20 @@ _SAMPLE = re.compile(r"^\s*(uniform|normal)\(\s*([^,]+),\s*([^)]+)\)\s*$")
 
 
 def parse_grid(text: str) -> tuple[str, list]:
-    """``section.key=v1,v2,...`` or ``section.key=start:stop:count`` → ``(key, values)``."""
+    """``section.key=v1,v2,...`` or ``section.key=start:stop:count`` → ``(key, values)``.
+
+    Parameters
+    ----------
+    text : str
+        One ``--grid`` argument: a list of values (each parsed as a scenario value; brackets group a
+        list) or ``count`` values evenly spaced from ``start`` to ``stop``, both included, in the key's
+        unit.
+
+    Raises
+    ------
+    ScenarioError
+        If the text has no ``=``, no values, a malformed key or range.
+    """
     from pkmctl.scenario import parse_value, split_key
 
     if "=" not in text:
@@ -58,6 +71,11 @@ def parse_grid(text: str) -> tuple[str, list]:
 def split_top_level(text: str) -> list[str]:
     """``text`` split at the commas outside brackets: ``"[3,4],[5,6]"`` → ``["[3,4]", "[5,6]"]``.
 
+    Parameters
+    ----------
+    text : str
+        Comma-separated values, some of them bracketed lists.
+
     Raises
     ------
     ScenarioError
@@ -77,7 +95,19 @@ def split_top_level(text: str) -> list[str]:
 
 
 def parse_sample(text: str) -> tuple[str, str, float, float]:
-    """``section.key=uniform(a,b)`` or ``normal(m,s)`` → ``(key, law, a, b)``."""
+    """``section.key=uniform(a,b)`` or ``normal(m,s)`` → ``(key, law, a, b)``.
+
+    Parameters
+    ----------
+    text : str
+        One ``--sample`` argument: a uniform law on ``[a, b)`` (``a < b``) or a normal law of mean
+        ``m`` and standard deviation ``s > 0``, in the key's unit.
+
+    Raises
+    ------
+    ScenarioError
+        If the text is not of that form, or its arguments are not finite or out of range.
+    """
     from pkmctl.scenario import split_key
 
     usage = f"--sample expects section.key=uniform(a,b) or normal(m,s), got {text!r}"
@@ -165,6 +195,18 @@ def check_keys(base: dict, spec: SweepSpec) -> list[str]:
 
     Every kind a kinded section takes in the sweep (its grid values, or the base's kind) is
     checked: a swept key must exist for each of them, and a sampled key must be numeric.
+
+    Parameters
+    ----------
+    base : dict
+        Base scenario data (gives each kinded section's kind where the sweep does not set it).
+    spec : SweepSpec
+        The sweep whose keys and grid values are checked.
+
+    Returns
+    -------
+    list of str
+        The notes of the kind changes the grid makes (each once, in order).
 
     Raises
     ------

@@ -22,7 +22,15 @@ def _finite(value):
 
 
 def append_rows(path: Path, rows: list[dict]) -> None:
-    """Append rows as JSON lines, first ending a line torn by an earlier kill."""
+    """Append rows as JSON lines, first ending a line torn by an earlier kill.
+
+    Parameters
+    ----------
+    path : Path
+        The log file (``rows-*.jsonl``), created if missing.
+    rows : list of dict
+        The rows, JSON-serialisable; non-finite numbers are written as ``null``.
+    """
     text = "".join(json.dumps({k: _finite(v) for k, v in row.items()}, allow_nan=False) + "\n"
                    for row in rows)
     with open(path, "ab+") as log:
@@ -53,7 +61,16 @@ def _same(logged, value) -> bool:
 
 
 def iter_rows(log_dir: Path, points: list[dict] | None = None):
-    """Every valid row of the logs in ``log_dir`` that belongs to ``points`` (all rows if None)."""
+    """Every valid row of the logs in ``log_dir`` that belongs to ``points`` (all rows if None).
+
+    Parameters
+    ----------
+    log_dir : Path
+        Folder of the ``rows-*.jsonl`` logs, read in name order.
+    points : list of dict, optional
+        The sweep's points, by run id: a row counts only if its ``run_id`` indexes one and its
+        parameters are that point's.
+    """
     for path in sorted(Path(log_dir).glob("rows-*.jsonl")):
         with open(path, encoding="utf-8", errors="replace") as fh:
             for line in fh:
@@ -66,7 +83,15 @@ def iter_rows(log_dir: Path, points: list[dict] | None = None):
 
 
 def read_rows(log_dir: Path, points: list[dict] | None = None) -> dict[int, dict]:
-    """Rows already logged, by run id (the first one of a run wins)."""
+    """Rows already logged, by run id (the first one of a run wins).
+
+    Parameters
+    ----------
+    log_dir : Path
+        Folder of the ``rows-*.jsonl`` logs.
+    points : list of dict, optional
+        The sweep's points, by run id (None: every row with an integer ``run_id``).
+    """
     rows: dict[int, dict] = {}
     for row in iter_rows(log_dir, points):
         rows.setdefault(row["run_id"], row)
@@ -74,5 +99,13 @@ def read_rows(log_dir: Path, points: list[dict] | None = None) -> dict[int, dict
 
 
 def done_ids(log_dir: Path, points: list[dict]) -> set[int]:
-    """Run ids of the points already logged."""
+    """Run ids of the points already logged.
+
+    Parameters
+    ----------
+    log_dir : Path
+        Folder of the ``rows-*.jsonl`` logs.
+    points : list of dict
+        The sweep's points, by run id.
+    """
     return {row["run_id"] for row in iter_rows(log_dir, points)}

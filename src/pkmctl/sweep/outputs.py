@@ -52,7 +52,13 @@ def prepare_outputs() -> threading.Thread:
 
 
 def frame_of(rows: list[dict]):
-    """Rows as a DataFrame sorted by run id."""
+    """Rows as a DataFrame sorted by run id.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The sweep's rows (:func:`~pkmctl.sweep.runs.row_of`), each with a ``run_id``.
+    """
     import pandas as pd
 
     frame = pd.DataFrame(rows)
@@ -60,7 +66,19 @@ def frame_of(rows: list[dict]):
 
 
 def consolidate(frame, spec, base: dict, out: Path) -> list[Path]:
-    """Write ``sweep.parquet``, ``summary.md`` and the plots; returns the files."""
+    """Write ``sweep.parquet``, ``summary.md`` and the plots; returns the files.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        One row per point (:func:`frame_of`).
+    spec : SweepSpec
+        The sweep (its keys choose the plots).
+    base : dict
+        Base scenario data (gives the swept keys' units).
+    out : Path
+        The sweep's folder.
+    """
     path = out / "sweep.parquet"
     tmp = out / "sweep.parquet.part"
     frame.to_parquet(tmp, index=False)
@@ -69,7 +87,17 @@ def consolidate(frame, spec, base: dict, out: Path) -> list[Path]:
 
 
 def write_summary(frame, spec, path: Path) -> Path:
-    """Counts by status and statistics of the headline metrics."""
+    """Counts by status and statistics of the headline metrics.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        One row per point, with ``status`` and ``error`` columns.
+    spec : SweepSpec
+        The sweep (its keys are listed).
+    path : Path
+        The Markdown file, written atomically.
+    """
     from pkmctl.output import markdown_table
 
     ok = frame[frame["status"] == "ok"]
@@ -110,7 +138,19 @@ def _series(frame, spec, key: str) -> str | None:
 
 
 def plot_metrics(frame, spec, base: dict, out: Path) -> list[Path]:
-    """One figure per swept numeric parameter: every headline metric against it."""
+    """One figure per swept numeric parameter: every headline metric against it.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        One row per point; only the ``ok`` rows are plotted.
+    spec : SweepSpec
+        The sweep (its keys are the abscissas and the series).
+    base : dict
+        Base scenario data (gives the axis units).
+    out : Path
+        Folder of the figures (``metrics_vs_KEY``).
+    """
     from pandas.api.types import is_numeric_dtype
 
     from pkmctl.plotting import save_figure, subplots

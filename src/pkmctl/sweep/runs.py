@@ -24,7 +24,15 @@ __all__ = ["flatten", "memory_batches", "row_of", "run_chunk", "watch_parent"]
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
-    """Nested metrics → flat columns (``a.b.c``; list items as ``a.b[i]``)."""
+    """Nested metrics → flat columns (``a.b.c``; list items as ``a.b[i]``).
+
+    Parameters
+    ----------
+    d : dict
+        Nested mapping of metrics (dicts, lists of values or of dicts, values).
+    prefix : str
+        Text put before every column name (the path of ``d`` in the whole).
+    """
     out = {}
     for k, v in d.items():
         name = f"{prefix}{k}"
@@ -42,7 +50,18 @@ def flatten(d: dict, prefix: str = "") -> dict:
 
 
 def row_of(run_id: int, point: dict, result) -> dict:
-    """The row of one run from its :class:`~pkmctl.run.Run` or the error that stopped it."""
+    """The row of one run from its :class:`~pkmctl.run.Run` or the error that stopped it.
+
+    Parameters
+    ----------
+    run_id : int
+        The point's number.
+    point : dict
+        The point's swept values, ``"section.key" → value``.
+    result : Run or Exception
+        The finished run, or the error that stopped it (a :class:`DivergenceError` makes a
+        ``diverged`` row, any other an ``invalid`` one).
+    """
     row = {"run_id": run_id, **point, "status": "ok", "error": "", "trip": ""}
     if isinstance(result, DivergenceError):
         return {**row, "status": "diverged", "error": str(result)}
@@ -65,6 +84,13 @@ def watch_parent(parent_pid: int | None, poll: float = 0.5) -> None:
 
     A sweep's worker must not outlive the sweep: when its main process is killed, nothing else
     would stop the worker, which would go on holding memory.
+
+    Parameters
+    ----------
+    parent_pid : int or None
+        The process to watch (None, or this process's own id: nothing is watched).
+    poll : float
+        Seconds between checks.
     """
     if parent_pid is None or parent_pid == os.getpid() or parent_pid in _watched:
         return
