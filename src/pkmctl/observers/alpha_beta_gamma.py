@@ -67,7 +67,19 @@ class AlphaBetaGamma:
         return float(np.max(np.abs(np.linalg.eigvals(A))))
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
-        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its packed parameters reach the step as ``rp``), unused by this observer.
+        Ts : float
+            Sampling period (s).
+        q0 : ndarray
+            Initial joint positions (rad), shape (n,); the observer starts at rest there.
+        resolution : float
+            Encoder resolution ``δ`` (rad), unused by this observer.
+        """
         n = len(q0)
         params = np.array([self.alpha, self.beta, self.gamma, Ts, float(self.variant == "textbook")])
         names = tuple(f"{s}{i + 1}" for s in ("x_pred", "v_pred", "a_pred") for i in range(n))
@@ -77,7 +89,26 @@ class AlphaBetaGamma:
 
 @kernel(OBSERVER_STEP)
 def alpha_beta_gamma_step(rp, op, state, q_m, tau_prev, ref, vhat):
-    """Innovation at sample k, output ``v⁺(k)``, prediction for k + 1."""
+    """Innovation at sample k, output ``v⁺(k)``, prediction for k + 1.
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); unused by this observer.
+    op : ndarray
+        The observer's parameters: ``[α, β, γ, T_s (s), textbook (1.0 or 0.0)]``.
+    state : ndarray
+        The observer's state, updated in place: the predictions ``[x_pred (rad), v_pred (rad/s), a_pred
+        (rad/s²)]`` (3n) for the next sample.
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,).
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); unused by this observer.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Output: the joint-velocity estimate ``q̇̂_k`` (rad/s), shape (n,).
+    """
     n = q_m.shape[0]
     alpha, beta, gamma, T, textbook = op[0], op[1], op[2], op[3], op[4] > 0.0
     for i in range(n):

@@ -30,7 +30,19 @@ class FiniteDifference:
         validate(self)
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
-        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its packed parameters reach the step as ``rp``), unused by this observer.
+        Ts : float
+            Sampling period (s).
+        q0 : ndarray
+            Initial joint positions (rad), shape (n,); the observer starts at rest there.
+        resolution : float
+            Encoder resolution ``δ`` (rad), unused by this observer.
+        """
         n = len(q0)
         return Component("finite_difference", finite_difference_step, np.array([Ts]),
                          np.array(q0, dtype=float), tuple(f"q_m_prev{i + 1}" for i in range(n))), np.zeros(n)
@@ -38,7 +50,25 @@ class FiniteDifference:
 
 @kernel(OBSERVER_STEP)
 def finite_difference_step(rp, op, state, q_m, tau_prev, ref, vhat):
-    """``(q_m,k − q_m,k−1)/T_s``."""
+    """``(q_m,k − q_m,k−1)/T_s``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); unused by this observer.
+    op : ndarray
+        The observer's parameters: ``[T_s]`` (s).
+    state : ndarray
+        The observer's state, updated in place: the previous measurement ``q_m,k−1`` (rad, n).
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,).
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); unused by this observer.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Output: the joint-velocity estimate ``q̇̂_k`` (rad/s), shape (n,).
+    """
     for i in range(q_m.shape[0]):
         vhat[i] = (q_m[i] - state[i]) / op[0]
         state[i] = q_m[i]

@@ -106,6 +106,11 @@ class HighGain:
         The linear error dynamics ``ë + (α_1/ε) ė + (α_2/ε²) e = 0`` have the eigenvalues ``λ``;
         RK4 with step ``h = T_s/substeps`` multiplies each mode by
         ``R(z) = 1 + z + z²/2 + z³/6 + z⁴/24``, ``z = hλ``.
+
+        Parameters
+        ----------
+        Ts : float
+            Sampling period (s); each RK4 step is ``T_s/substeps``.
         """
         growth = 0.0
         try:  # μ² + α_1 μ + α_2 = 0, λ = μ/ε (closed form: numpy's roots cost 20 µs a build)
@@ -122,6 +127,17 @@ class HighGain:
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
         """The compiled observer, starting at rest at ``q0`` rad; returns it and ``q̇̂(0)``.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its packed parameters reach the step as ``rp``).
+        Ts : float
+            Sampling period (s).
+        q0 : ndarray
+            Initial joint positions (rad), shape (n,); the observer starts at rest there.
+        resolution : float
+            Encoder resolution ``δ`` (rad), unused by this observer.
 
         Raises
         ------
@@ -220,11 +236,50 @@ def high_gain_step(rp, op, state, q_m, tau_prev, ref, vhat):
     """One period of the observer with the simplified model (12)–(13).
 
     State: ``[q̂ (n), q̇̂ (n), q_m,k−1 (n)]``, then the step's working memory (:data:`SCRATCH`·n).
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); the observer's model.
+    op : ndarray
+        The observer's parameters: the layout :class:`HighGainPacked`.
+    state : ndarray
+        The observer's state, updated in place: ``[q̂ (rad), q̇̂ (rad/s), q_m,k−1 (rad)]`` (3n), then the
+        working memory (:data:`SCRATCH`·n).
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,).
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); the model's input over
+        ``[t_{k−1}, t_k]``.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Output: the joint-velocity estimate ``q̇̂_k`` (rad/s), shape (n,).
     """
     _step(rp, op, state, q_m, tau_prev, vhat, False)
 
 
 @kernel(OBSERVER_STEP)
 def high_gain_full_step(rp, op, state, q_m, tau_prev, ref, vhat):
-    """One period of the observer with the full model (same state)."""
+    """One period of the observer with the full model (same state).
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); the observer's model.
+    op : ndarray
+        The observer's parameters: the layout :class:`HighGainPacked`.
+    state : ndarray
+        The observer's state, updated in place: ``[q̂ (rad), q̇̂ (rad/s), q_m,k−1 (rad)]`` (3n), then the
+        working memory (:data:`SCRATCH`·n).
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,).
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); the model's input over
+        ``[t_{k−1}, t_k]``.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Output: the joint-velocity estimate ``q̇̂_k`` (rad/s), shape (n,).
+    """
     _step(rp, op, state, q_m, tau_prev, vhat, True)

@@ -27,7 +27,17 @@ __all__ = ["Kalman", "kalman_step", "steady_state_gain"]
 
 
 def steady_state_gain(Ts: float, jerk_psd: float, resolution: float) -> np.ndarray:
-    """Steady-state Kalman gain ``K`` (3,) of the constant-acceleration model."""
+    """Steady-state Kalman gain ``K`` (3,) of the constant-acceleration model.
+
+    Parameters
+    ----------
+    Ts : float
+        Sampling period (s).
+    jerk_psd : float
+        Power spectral density of the white jerk driving the model (rad²/s⁵).
+    resolution : float
+        Encoder resolution ``δ`` (rad); the measurement noise variance is ``δ²/12`` (at least 1e-18 rad²).
+    """
     T = Ts
     F = np.array([[1, T, T * T / 2], [0, 1, T], [0, 0, 1]])
     H = np.array([[1.0, 0.0, 0.0]])
@@ -67,7 +77,19 @@ class Kalman:
         validate(self)
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
-        """The compiled filter at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        """The compiled filter at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its packed parameters reach the step as ``rp``), unused by this observer.
+        Ts : float
+            Sampling period (s).
+        q0 : ndarray
+            Initial joint positions (rad), shape (n,); the observer starts at rest there.
+        resolution : float
+            Encoder resolution ``δ`` (rad); sets the measurement noise ``δ²/12``.
+        """
         n = len(q0)
         K = steady_state_gain(Ts, self.jerk_psd, resolution)
         names = tuple(f"{s}{i + 1}" for s in ("q_est", "v_est", "a_est") for i in range(n))
@@ -77,7 +99,25 @@ class Kalman:
 
 @kernel(OBSERVER_STEP)
 def kalman_step(rp, op, state, q_m, tau_prev, ref, vhat):
-    """Predict with ``F``, correct with the steady-state gain, output the velocity."""
+    """Predict with ``F``, correct with the steady-state gain, output the velocity.
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); unused by this observer.
+    op : ndarray
+        The observer's parameters: ``[T_s (s), K_0, K_1 (1/s), K_2 (1/s²)]``, the steady-state gain.
+    state : ndarray
+        The observer's state, updated in place: the estimate ``[q (rad), q̇ (rad/s), q̈ (rad/s²)]`` (3n).
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,).
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); unused by this observer.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Output: the joint-velocity estimate ``q̇̂_k`` (rad/s), shape (n,).
+    """
     n = q_m.shape[0]
     T, k0, k1, k2 = op[0], op[1], op[2], op[3]
     for i in range(n):

@@ -50,7 +50,19 @@ class LeadLag:
         validate(self)
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
-        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``."""
+        """The compiled observer starting at rest at ``q0`` rad; returns it and ``q̇̂(0) = 0``.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its packed parameters reach the step as ``rp``), unused by this observer.
+        Ts : float
+            Sampling period (s).
+        q0 : ndarray
+            Initial joint positions (rad), shape (n,); the observer starts at rest there.
+        resolution : float
+            Encoder resolution ``δ`` (rad), unused by this observer.
+        """
         a = math.exp(-Ts / self.tau_1)
         c = 1.0 - self.tau_1 * (1.0 - a) / Ts
         n = len(q0)
@@ -61,7 +73,26 @@ class LeadLag:
 
 @kernel(OBSERVER_STEP)
 def lead_lag_step(rp, op, state, q_m, tau_prev, ref, vhat):
-    """One sample of the exactly discretised (17)."""
+    """One sample of the exactly discretised (17).
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); unused by this observer.
+    op : ndarray
+        The observer's parameters: ``[τ_1 (s), a = exp(−T_s/τ_1), c = 1 − τ_1(1 − a)/T_s]``.
+    state : ndarray
+        The observer's state, updated in place: the filter state ``w`` (rad, n) then the previous measurement
+        ``q_m,k−1`` (rad, n).
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,).
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); unused by this observer.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Output: the joint-velocity estimate ``q̇̂_k`` (rad/s), shape (n,).
+    """
     n = q_m.shape[0]
     tau1, a, c = op[0], op[1], op[2]
     for i in range(n):

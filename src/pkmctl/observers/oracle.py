@@ -30,12 +30,42 @@ class TrueVelocity:
         validate(self)
 
     def build(self, robot, Ts: float, q0: np.ndarray, resolution: float = 0.0):
-        """The no-op step and ``q̇̂(0) = 0``."""
+        """The no-op step and ``q̇̂(0) = 0``.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its packed parameters reach the step as ``rp``), unused by this observer.
+        Ts : float
+            Sampling period (s).
+        q0 : ndarray
+            Initial joint positions (rad), shape (n,); the observer starts at rest there.
+        resolution : float
+            Encoder resolution ``δ`` (rad), unused by this observer.
+        """
         return Component("oracle (true velocity, not realizable)", oracle_step, np.zeros(0),
                          np.zeros(0)), np.zeros(len(q0))
 
 
 @kernel(OBSERVER_STEP)
 def oracle_step(rp, op, state, q_m, tau_prev, ref, vhat):
-    """No-op: the loop writes the true velocity."""
+    """No-op: the loop writes the true velocity.
+
+    Parameters
+    ----------
+    rp : ndarray
+        Packed nominal robot parameters (:mod:`pkmctl.robots.model`); unused by this observer.
+    op : ndarray
+        The observer's parameters: empty.
+    state : ndarray
+        The observer's state, updated in place: empty.
+    q_m : ndarray
+        Quantized measured joint positions ``q_m,k`` (rad), shape (n,); unused.
+    tau_prev : ndarray
+        Saturated joint torque applied over the previous period (N·m), shape (n,); unused by this observer.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`); unused by this observer.
+    vhat : ndarray
+        Not written: the loop fills it with the plant's true joint velocity (rad/s), shape (n,).
+    """
     return
