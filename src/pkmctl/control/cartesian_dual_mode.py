@@ -97,7 +97,15 @@ _C = CartesianDualModePacked
 def scratch_size(n: int, m: int) -> int:
     """Working memory of the step: three kinematics blocks (3 (2m + mn)), three states ``[q_m, ·]``
     (6n), ``J`` and ``J⁻¹`` (2n²), ``s_X``, ``Ẋ_r``, ``Ẍ_r`` (3m), ``q̇_r``, ``q̈_r``, ``s``, the plate
-    and gravity columns (5n) and ``ρ`` (n + 3)."""
+    and gravity columns (5n) and ``ρ`` (n + 3).
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    m : int
+        Number of task-space axes.
+    """
     return 3 * (2 * m + m * n) + 6 * n + 2 * n * n + 3 * m + 5 * n + n + 3
 
 
@@ -226,7 +234,27 @@ class CartesianDualMode:
 @kernel(CONTROLLER_STEP)
 def cartesian_dual_mode_step(rp, cp, w, q_m, vhat, ref, tau):
     """One period of the Cartesian DM; updates ``θ̂ = w[:p]`` in place (the rest of ``w`` is working
-    memory, :func:`scratch_size`). Allocation-free."""
+    memory, :func:`scratch_size`). Allocation-free.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    cp : ndarray
+        The controller's parameters: the layout :class:`CartesianDualModePacked`, then the nominal parameters
+        and the gravity vector.
+    w : ndarray
+        The state, updated in place: the estimate ``θ̂`` (``n + 3`` entries with the plate, else ``n + 2``),
+        then the working memory (:func:`scratch_size`).
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate ``q̇̂`` (rad/s), shape (n,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau : ndarray
+        Output: the commanded joint torque (N·m), shape (n,).
+    """
     n = q_m.shape[0]
     m = n
     plate = cp[_C.PLATE] != 0.0

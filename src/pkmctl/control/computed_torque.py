@@ -100,7 +100,15 @@ def pole_matched_gains(robot, lambda_: float, K: float, gear_ratio: float = 1.0)
 def scratch_size(n: int, m: int) -> int:
     """Entries of working memory of the step for ``n`` joints and ``m`` axes: the kinematics block
     (``X``, ``J`` and ``J̇q̇``, 2m + mn), ``J⁻¹`` and a copy of ``J`` (2n²), the state ``[q_m, q̇̂]`` (2n),
-    ``q̈*`` (n) and ``a_X − J̇q̇̂`` (m)."""
+    ``q̈*`` (n) and ``a_X − J̇q̇̂`` (m).
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    m : int
+        Number of task-space axes.
+    """
     return 2 * m + m * n + 2 * n * n + 3 * n + m
 
 
@@ -160,6 +168,23 @@ def computed_torque_step(rp, cp, w, q_m, vhat, ref, tau):
     """One period of the law: ``τ = M̂ J_m⁻¹(Ẍ_d + K_d ė_X + K_p e_X − J̇_m q̇̂) + ĥ`` (N·m).
 
     ``w`` is the working memory (:func:`scratch_size`); allocation-free.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    cp : ndarray
+        The controller's parameters: ``[K_p (1/s²), K_d (1/s)]``.
+    w : ndarray
+        The working memory (:func:`scratch_size`); the law keeps no state between periods.
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate ``q̇̂`` (rad/s), shape (n,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau : ndarray
+        Output: the commanded joint torque (N·m), shape (n,).
     """
     n = q_m.shape[0]
     m = n

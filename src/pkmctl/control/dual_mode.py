@@ -201,7 +201,25 @@ def _rho(rp, cp, q_m, vhat, ref, j, n):
 
 @njit(inline="always")
 def integrate_projected(rp, theta, sigma, cp, q_m, vhat, ref, n):
-    """``θ̂ ← θ̂ + T_s(−σθ̂ + ρ)``, then back onto ``‖θ̂‖ ≤ M_θ``."""
+    """``θ̂ ← θ̂ + T_s(−σθ̂ + ρ)``, then back onto ``‖θ̂‖ ≤ M_θ``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters.
+    theta : ndarray, shape (n + 2,)
+        ``θ̂``, updated in place.
+    sigma : float
+        The leakage rate ``σ`` (1/s), 0 inside the ball ``‖θ̂‖ < M_θ``.
+    cp : ndarray
+        The controller's parameters (:class:`DualModePacked`).
+    q_m, vhat : ndarray, shape (n,)
+        Measured angles (rad) and estimated rates (rad/s).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    n : int
+        Joints.
+    """
     Ts, M = cp[_C.TS], cp[_C.MTHETA]
     n2 = 0.0
     for j in range(n + 2):
@@ -284,6 +302,23 @@ def dual_mode_step(rp, cp, theta, q_m, vhat, ref, tau):
     """One period of (6)–(11) with the stable adaptation sign; updates ``θ̂`` in place.
 
     Allocation-free: the regressor's sparsity is used directly instead of forming ``Y``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    cp : ndarray
+        The controller's parameters: the layout :class:`DualModePacked`, then the nominal parameters.
+    theta : ndarray
+        The estimate ``θ̂`` (n + 2), updated in place.
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate ``q̇̂`` (rad/s), shape (n,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau : ndarray
+        Output: the commanded joint torque (N·m), shape (n,).
     """
     n = q_m.shape[0]
     dm_torque(rp, cp, theta, q_m, vhat, ref, tau, n)

@@ -84,7 +84,15 @@ _T = DualSpaceTail
 
 def scratch_size(n: int, m: int) -> int:
     """Working memory of the step: the state ``[q_m, q̇̂]`` (2n) and the kinematics block
-    (``X``, ``J``, ``J̇q̇``: 2m + mn)."""
+    (``X``, ``J``, ``J̇q̇``: 2m + mn).
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    m : int
+        Number of task-space axes.
+    """
     return 2 * n + 2 * m + m * n
 
 
@@ -197,6 +205,25 @@ def dual_space_step(rp, cp, w, q_m, vhat, ref, tau):
     :func:`~pkmctl.control.dual_mode.dual_mode_step`), plus ``J_mᵀ[M̂_tot(Ẍ_d − g_vec) + K_X e_X + D_X ė_X]``.
 
     Allocation-free; ``w[n+2:]`` is working memory (:func:`scratch_size`).
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    cp : ndarray
+        The controller's parameters: the DM's layout (:class:`~pkmctl.control.dual_mode.DualModePacked`) and
+        nominal parameters, then the
+        task-space tail :class:`DualSpaceTail` (``K_X``, ``D_X``, ``M̂_tot``, gravity vector).
+    w : ndarray
+        The estimate ``θ̂ = w[:n+2]``, updated in place, then the working memory (:func:`scratch_size`).
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate ``q̇̂`` (rad/s), shape (n,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau : ndarray
+        Output: the commanded joint torque (N·m), shape (n,).
     """
     n = q_m.shape[0]
     m = n

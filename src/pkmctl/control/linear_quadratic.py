@@ -71,24 +71,60 @@ def linearise(deriv, pp: np.ndarray, x0: np.ndarray, u0: np.ndarray, eps: float 
 
 
 def zero_order_hold(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(Φ, Γ)``: the exact discretisation of ``ẋ = Ax + Bu`` with ``u`` held over ``T`` s."""
+    """``(Φ, Γ)``: the exact discretisation of ``ẋ = Ax + Bu`` with ``u`` held over ``T`` s.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        State matrix of the continuous model (1/s).
+    B : ndarray, shape (n, m)
+        Input matrix of the continuous model.
+    T : float
+        Hold period (s).
+    """
     n, m = B.shape
     M = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * T)
     return M[:n, :n], M[:n, n:]
 
 
 def spectral_radius(M: np.ndarray) -> float:
-    """Largest eigenvalue modulus of ``M`` (0 for an empty matrix); a NaN entry gives NaN."""
+    """Largest eigenvalue modulus of ``M`` (0 for an empty matrix); a NaN entry gives NaN.
+
+    Parameters
+    ----------
+    M : ndarray, shape (n, n)
+        Square matrix (may be empty).
+    """
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
 
 
 def regulator_radius(Phi: np.ndarray, Gam: np.ndarray, K: np.ndarray) -> float:
-    """Spectral radius of the regulated loop ``Φ − ΓK``."""
+    """Spectral radius of the regulated loop ``Φ − ΓK``.
+
+    Parameters
+    ----------
+    Phi : ndarray, shape (n, n)
+        Discrete state-transition matrix ``Φ``.
+    Gam : ndarray, shape (n, m)
+        Discrete input matrix ``Γ``.
+    K : ndarray, shape (m, n)
+        State-feedback gain, ``u = −Kx``.
+    """
     return spectral_radius(Phi - Gam @ K)
 
 
 def estimator_radius(Phi: np.ndarray, C: np.ndarray, L: np.ndarray) -> float:
-    """Spectral radius of the filter-form estimator's error dynamics ``(I − LC)Φ``."""
+    """Spectral radius of the filter-form estimator's error dynamics ``(I − LC)Φ``.
+
+    Parameters
+    ----------
+    Phi : ndarray, shape (n, n)
+        Discrete state-transition matrix ``Φ``.
+    C : ndarray, shape (p, n)
+        Output matrix.
+    L : ndarray, shape (n, p)
+        Filter-form estimator gain, ``x̂ ← x̂⁻ + L(y − C x̂⁻)``.
+    """
     return spectral_radius((np.eye(Phi.shape[0]) - L @ C) @ Phi)
 
 

@@ -51,7 +51,17 @@ class PD:
         validate(self)
 
     def build(self, robot, Ts: float, gear_ratio: float) -> Component:
-        """The compiled controller for ``robot`` sampled at ``Ts`` s."""
+        """The compiled controller for ``robot`` sampled at ``Ts`` s.
+
+        Parameters
+        ----------
+        robot : Robot
+            The nominal robot (its arm-gravity parameter ``M_g`` when ``gravity`` is set).
+        Ts : float
+            Sampling period (s); the law is static: not used.
+        gear_ratio : float
+            Gearbox ratio ``r`` (dimensionless); multiplies the gains when ``gains_at = "motor"``.
+        """
         k = gear_ratio if self.gains_at == "motor" else 1.0
         m_g = robot.nominal_parameters()[robot.n_joints + 1] if self.gravity else 0.0
         return Component("pd", pd_step, np.array([k * self.K_p, k * self.K_d, m_g]), np.zeros(0))
@@ -59,7 +69,26 @@ class PD:
 
 @kernel(CONTROLLER_STEP)
 def pd_step(rp, cp, state, q_m, vhat, ref, tau):
-    """``τ = K_p (q_d − q_m) + K_d (q̇_d − q̇̂)`` (plus ``M_g·arm_gravity(q_m)`` when ``cp[2] ≠ 0``)."""
+    """``τ = K_p (q_d − q_m) + K_d (q̇_d − q̇̂)`` (plus ``M_g·arm_gravity(q_m)`` when ``cp[2] ≠ 0``).
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    cp : ndarray
+        The controller's parameters: ``[K_p (N·m/rad), K_d (N·m·s/rad), M_g]`` (joint side; ``M_g = 0``: no
+        gravity).
+    state : ndarray
+        Empty: the law has no state.
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate ``q̇̂`` (rad/s), shape (n,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau : ndarray
+        Output: the commanded joint torque (N·m), shape (n,).
+    """
     n = q_m.shape[0]
     for i in range(n):
         tau[i] = cp[0] * (ref[i] - q_m[i]) + cp[1] * (ref[n + i] - vhat[i])

@@ -114,6 +114,17 @@ def invert(w, a, inv, n):
 
     Gauss–Jordan elimination with partial pivoting, in place (the matrix at ``a`` is destroyed);
     returns False, leaving ``inv`` undefined, if a pivot is exactly zero. Allocation-free.
+
+    Parameters
+    ----------
+    w : ndarray
+        Working memory holding the matrix and receiving its inverse.
+    a : int
+        Offset of the matrix in ``w`` (destroyed).
+    inv : int
+        Offset of the inverse in ``w``.
+    n : int
+        Size of the matrix.
     """
     for i in range(n):
         for j in range(n):
@@ -151,6 +162,16 @@ def invert(w, a, inv, n):
 
 @njit(inline="always")
 def copy(w, src, dst, size):
-    """``w[dst:dst+size] = w[src:src+size]`` (no view)."""
+    """``w[dst:dst+size] = w[src:src+size]`` (no view).
+
+    Parameters
+    ----------
+    w : ndarray
+        Working memory.
+    src, dst : int
+        Offsets of the source and destination blocks in ``w``.
+    size : int
+        Entries copied.
+    """
     for j in range(size):
         w[dst + j] = w[src + j]
