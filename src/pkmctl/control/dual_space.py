@@ -211,9 +211,9 @@ def dual_space_step(rp, cp, w, q_m, vhat, ref, tau):
     rp : ndarray
         The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
     cp : ndarray
-        The controller's parameters: the DM's layout (:class:`~pkmctl.control.dual_mode.DualModePacked`) and
-        nominal parameters, then the
-        task-space tail :class:`DualSpaceTail` (``K_X``, ``D_X``, ``M̂_tot``, gravity vector).
+        The controller's parameters: the DM's layout (:class:`~pkmctl.control.dual_mode.DualModePacked`)
+        and nominal parameters, then the task-space tail :class:`DualSpaceTail` (``K_X``, ``D_X``,
+        ``M̂_tot``, gravity vector).
     w : ndarray
         The estimate ``θ̂ = w[:n+2]``, updated in place, then the working memory (:func:`scratch_size`).
     q_m : ndarray

@@ -74,7 +74,13 @@ class Plausibility:
         return not self.problems
 
     def written(self, result) -> np.ndarray:
-        """The values to write as the model: ``result.theta`` with the zeroed parameters set to 0."""
+        """The values to write as the model: ``result.theta`` with the zeroed parameters set to 0.
+
+        Parameters
+        ----------
+        result : Identification
+            The identification checked (its ``names`` and estimate ``theta``, SI units of each parameter).
+        """
         return np.where([n in self.zeroed for n in result.names], 0.0, result.theta)
 
 

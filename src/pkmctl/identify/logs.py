@@ -240,7 +240,13 @@ class LogIdentification:
 
 
 def unit_of_parameter(name: str) -> str:
-    """The unit of an identified parameter (``I_a2`` → ``kg·m²``); ``""`` if unknown."""
+    """The unit of an identified parameter (``I_a2`` → ``kg·m²``); ``""`` if unknown.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name, with or without its joint number (``I_a2``, ``f_v``).
+    """
     return UNITS.get(name.rstrip("0123456789"), UNITS.get(name, ""))
 
 
@@ -350,7 +356,13 @@ def _validation_settings(log: RunLog, settings: FilterSettings) -> FilterSetting
 
 
 def parameters_table(result: Identification) -> str:
-    """A Markdown table: parameter, unit, truth (when known), estimate, relative std, relative error."""
+    """A Markdown table: parameter, unit, truth (when known), estimate, relative std, relative error.
+
+    Parameters
+    ----------
+    result : Identification
+        The identification: names, estimates, relative standard deviations and the truth when known.
+    """
     err = result.relative_error
     head = ["parameter", "unit"] + (["truth"] if result.truth is not None else []) + ["estimate", "rel. std"]
     head += ["rel. error"] if err is not None else []
@@ -405,7 +417,15 @@ def write_outputs(ident: LogIdentification, out: Path) -> list[Path]:
 
 def torque_figure(ident: LogIdentification, path: Path) -> list[Path]:
     """Measured (filtered, decimated) against predicted torque per joint, on the validation log if
-    there is one, else on the identification data."""
+    there is one, else on the identification data.
+
+    Parameters
+    ----------
+    ident : LogIdentification
+        The identification from logs (its fit, and its cross-validation when there is a validation log).
+    path : Path
+        Where to write the figure, without suffix (``path.png`` is written).
+    """
     from pkmctl.plotting import save_figure, subplots
 
     cv, where = ((ident.validation, f"cross-validation on {ident.validation_log.source}")

@@ -43,6 +43,11 @@ class Experiment:
         A left-out sample's torque is the model's prediction ``W_raw θ``, so the filtered torque is
         ``Y_0 + M θ`` with ``Y_0`` the filtered torque of the other samples and ``M`` the filtered
         regressor of the left-out ones: the fixed point solves ``Wᵀ G² (W − M) θ = Wᵀ G² Y_0``.
+
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (N, n)
+            The raw samples (time, joint) left out.
         """
         Y0 = parallel_filter(np.where(mask, 0.0, self.tau), self.settings)
         M = parallel_filter(self.W_raw * mask[:, :, None], self.settings)

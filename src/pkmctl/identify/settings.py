@@ -98,13 +98,27 @@ class FilterSettings:
 
 
 def is_number(value) -> bool:
-    """A real number (a bool is not one); ``nan`` and ``inf`` count, the comparisons then reject them."""
+    """A real number (a bool is not one); ``nan`` and ``inf`` count, the comparisons then reject them.
+
+    Parameters
+    ----------
+    value : object
+        The value to test.
+    """
     real = isinstance(value, int | float | np.integer | np.floating)
     return real and not isinstance(value, bool | np.bool_)
 
 
 def named(labels: dict | None, name: str) -> str:
-    """How the caller calls setting ``name`` (an option of the command line, or the name itself)."""
+    """How the caller calls setting ``name`` (an option of the command line, or the name itself).
+
+    Parameters
+    ----------
+    labels : dict or None
+        The caller's names of the settings (e.g. the command-line options), by setting name.
+    name : str
+        The setting's name.
+    """
     return (labels or {}).get(name, name)
 
 

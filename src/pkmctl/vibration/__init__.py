@@ -26,7 +26,31 @@ from pkmctl.schema import validate
 
 @kernel(VIBRATION_STEP)
 def no_vibration_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
-    """The stage of ``kind = "none"``: the auxiliary commands stay at zero, the torque untouched."""
+    """The stage of ``kind = "none"``: the auxiliary commands stay at zero, the torque untouched.
+
+    Parameters
+    ----------
+    rp : ndarray
+        Unused.
+    vp : ndarray
+        The stage's parameters: empty.
+    state : ndarray
+        The stage's state, updated in place: empty.
+    q_m : ndarray
+        Unused.
+    vhat : ndarray
+        Unused.
+    y_aux : ndarray
+        Unused.
+    ref : ndarray
+        Unused.
+    tau_prev : ndarray
+        Unused.
+    tau : ndarray
+        The controller's joint torque (N·m), left untouched.
+    u_aux : ndarray
+        Output: the auxiliary commands (V), set to zero.
+    """
     for j in range(u_aux.shape[0]):
         u_aux[j] = 0.0
 
@@ -46,7 +70,13 @@ class NoVibrationControl:
         validate(self)
 
     def build(self, prepared) -> Component:
-        """The no-op stage."""
+        """The no-op stage.
+
+        Parameters
+        ----------
+        prepared : PreparedRun
+            The run (unused: the stage is the same for every run).
+        """
         return NO_VIBRATION
 
 

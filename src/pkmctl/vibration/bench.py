@@ -149,7 +149,13 @@ class Bench:
         object.__setattr__(self, "model", self.arm.discrete(self.Ts))
 
     def periods(self, duration: float) -> int:
-        """Periods in ``duration`` s."""
+        """Periods in ``duration`` s.
+
+        Parameters
+        ----------
+        duration : float
+            Run duration (s), positive and finite.
+        """
         if not (math.isfinite(duration) and duration > 0):
             raise ValueError(f"a run's duration must be positive, got {duration!r}")
         return int(round(duration / self.Ts))
@@ -163,7 +169,17 @@ class Bench:
         return 1.0 / math.sqrt(float(G.C[1, :k] @ P @ G.C[1, :k]))
 
     def white_force(self, rms: float, periods: int, seed: int) -> np.ndarray:
-        """A white tip force, N per period, whose open-loop stationary RMS tip deflection is ``rms`` m."""
+        """A white tip force, N per period, whose open-loop stationary RMS tip deflection is ``rms`` m.
+
+        Parameters
+        ----------
+        rms : float
+            Open-loop stationary RMS tip deflection the force produces (m).
+        periods : int
+            Number of samples.
+        seed : int
+            Seed of the random generator.
+        """
         return rms * self.force_per_rms() * np.random.default_rng(seed).standard_normal(periods)
 
 
@@ -196,7 +212,13 @@ class BenchDesign:
 
     def on_bench(self, bench: Bench) -> dict:
         """The loop on the bench's true model (no saturation): stable, spectral radius, and the
-        closed-loop frequencies (Hz) and damping ratios of its lightest modes."""
+        closed-loop frequencies (Hz) and damping ratios of its lightest modes.
+
+        Parameters
+        ----------
+        bench : Bench
+            The bench whose true discrete model closes the loop with the design's gain.
+        """
         G = bench.model
         plant = StateSpace(G.A, G.B[:, :1], G.C[:1], G.D[:1, :1], G.dt)
         poles = closed_loop_poles(plant, self.design.K)

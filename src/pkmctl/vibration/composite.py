@@ -160,7 +160,35 @@ def composite_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     """Predict ``x̂`` under the torque sent, correct it, write ``τ = τ_ff + K (x_d − x̂)`` (module docstring).
 
     ``state = [x̂ (nx), η̄ (n r), its filtered rate (n r) | primed, k1..k4, tmp (nx each), y (2n + m),
-    τ_ff (n), x_d (nk)]``."""
+    τ_ff (n), x_d (nk)]``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    vp : ndarray
+        The stage's parameters: the head ``[n, m, r, nx, nk, T_s (s), substeps, offset of η in the
+        state, offset and length of the plant parameters, offsets of K, L, g_c, g_b, the controlled
+        indices and the accelerometer ranges, reference low-pass pole]``, then the blocks ``K`` (n·nk),
+        ``L`` (nx·(n + m)), ``g_c``, ``g_b`` (r each), the controlled indices (nk), the ranges (m/s², m)
+        and the nominal plant parameters.
+    state : ndarray
+        The stage's state, updated in place: see above (``x̂`` in the SI units of the plant state).
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate (rad/s), shape (n,).
+    y_aux : ndarray
+        The auxiliary measurements (the platform accelerometer, m/s²), shape (a,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau_prev : ndarray
+        The joint torque sent in the previous period (N·m), shape (n,).
+    tau : ndarray
+        The controller's joint torque (N·m), shape (n,), replaced by ``τ_ff + K (x_d − x̂)``.
+    u_aux : ndarray
+        Output: the auxiliary commands (the piezo amplifiers' input voltages, V), shape (p,).
+    """
     n, m, r, nx, nk = int(vp[0]), int(vp[1]), int(vp[2]), int(vp[3]), int(vp[4])
     Ts, sub, eta = vp[5], int(vp[6]), int(vp[7])
     opp, lpp, oK, oL, ogc, ogb, octrl, orng = (int(vp[8]), int(vp[9]), int(vp[10]), int(vp[11]),
@@ -227,6 +255,11 @@ class CompositeControl:
 
     def build(self, prepared) -> Component:
         """The compiled stage: the nominal flexible model, its LQ and Kalman gains.
+
+        Parameters
+        ----------
+        prepared : PreparedRun
+            The run: its scenario (plant, sensors, simulation), nominal robot and reference.
 
         Raises
         ------
@@ -333,6 +366,13 @@ def _check_path(sc, prepared, K, L, C, ctrl) -> dict:
 
 def composite_design(kind: CompositeControl, prepared) -> dict:
     """The stage's parameter vector, initial state and names, and the design's matrices.
+
+    Parameters
+    ----------
+    kind : CompositeControl
+        The stage's weights and settings.
+    prepared : PreparedRun
+        The run: its scenario (plant, sensors, simulation), nominal robot and reference.
 
     Returns
     -------

@@ -56,7 +56,32 @@ _H = 8
 @kernel(VIBRATION_STEP)
 def end_point_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
     """``τ += −Jᵀ F``, ``F`` the low-passed ``D_e (v̂_e − s J q̂̇ − (1 − s) Ẋ_d)``;
-    ``state = [v̂ (m), F (m) | J (m·n), X (m), J̇q̇ (m)]``."""
+    ``state = [v̂ (m), F (m) | J (m·n), X (m), J̇q̇ (m)]``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    vp : ndarray
+        The stage's parameters: ``[n, m, T_s (s), ω_o (rad/s), s (1: elastic feedback), g (m/s²),
+        vertical axis, low-pass pole]``, then the damping ``D_e`` of each axis (N·s/m, m entries).
+    state : ndarray
+        The stage's state, updated in place: see above (``v̂`` m/s, ``F`` N).
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate (rad/s), shape (n,).
+    y_aux : ndarray
+        The auxiliary measurements (the platform accelerometer, m/s²), shape (a,).
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau_prev : ndarray
+        The joint torque sent in the previous period (N·m), shape (n,).
+    tau : ndarray
+        The controller's joint torque (N·m), shape (n,); ``−Jᵀ F`` is added.
+    u_aux : ndarray
+        Output: the auxiliary commands (the piezo amplifiers' input voltages, V), shape (p,).
+    """
     n, m = int(vp[0]), int(vp[1])
     Ts, w, s, g, vert, lp = vp[2], vp[3], vp[4], vp[5], int(vp[6]), vp[7]
     oJ = 2 * m
@@ -109,7 +134,13 @@ class EndPointFeedback:
         validate(self)
 
     def build(self, prepared) -> Component:
-        """The compiled stage."""
+        """The compiled stage.
+
+        Parameters
+        ----------
+        prepared : PreparedRun
+            The run: its nominal robot, sampling period, reference and initial velocity estimate.
+        """
         robot = prepared.robot
         n, m = prepared.n, len(robot.axes)
         Ts = prepared.scenario.simulation.Ts

@@ -37,7 +37,31 @@ __all__ = [
 
 @kernel(VIBRATION_STEP)
 def excitation_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
-    """Play the stored excitation: ``u_aux = d·v_k`` (``vp = [p, N, d (p), v (N)]``), ``state = [k]``."""
+    """Play the stored excitation: ``u_aux = d·v_k`` (``vp = [p, N, d (p), v (N)]``), ``state = [k]``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        Unused.
+    vp : ndarray
+        The stage's parameters: see above (``d`` dimensionless, ``v`` V).
+    state : ndarray
+        The stage's state, updated in place: the sample counter ``k``.
+    q_m : ndarray
+        Unused.
+    vhat : ndarray
+        Unused.
+    y_aux : ndarray
+        Unused.
+    ref : ndarray
+        Unused.
+    tau_prev : ndarray
+        Unused.
+    tau : ndarray
+        The controller's joint torque (N·m), left untouched.
+    u_aux : ndarray
+        Output: the auxiliary commands (the piezo amplifiers' input voltages, V), shape (p,).
+    """
     p, n = int(vp[0]), int(vp[1])
     k = int(state[0])
     v = vp[2 + p + (k % n)]
@@ -47,7 +71,15 @@ def excitation_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
 
 
 def excitation(direction: np.ndarray, signal: np.ndarray) -> Component:
-    """The stage that plays ``signal`` (V) along ``direction`` into the amplifiers' inputs."""
+    """The stage that plays ``signal`` (V) along ``direction`` into the amplifiers' inputs.
+
+    Parameters
+    ----------
+    direction : ndarray, shape (p,)
+        Weights of the amplifiers' inputs (dimensionless, e.g. :func:`input_direction`).
+    signal : ndarray, shape (N,)
+        The excitation voltage (V) per period, repeated when the run is longer.
+    """
     d = np.asarray(direction, dtype=float)
     v = np.asarray(signal, dtype=float)
     return Component("excitation", excitation_step, np.concatenate([[d.size, v.size], d, v]), np.zeros(1),
@@ -56,7 +88,17 @@ def excitation(direction: np.ndarray, signal: np.ndarray) -> Component:
 
 def input_direction(robot, q, axis: int) -> np.ndarray:
     """``d ∝ J(q)⁻¹ e_axis``, ``max |d_i| = 1``: the piezo combination that moves the platform along
-    ``axis`` only (the patches bend every arm alike per volt)."""
+    ``axis`` only (the patches bend every arm alike per volt).
+
+    Parameters
+    ----------
+    robot : Robot
+        The nominal robot.
+    q : ndarray, shape (n,)
+        Joint configuration (rad).
+    axis : int
+        Task axis (0: x).
+    """
     e = np.zeros(len(robot.axes))
     e[axis] = 1.0
     d = np.linalg.solve(robot.jacobian(np.asarray(q, dtype=float)), e)
@@ -64,7 +106,19 @@ def input_direction(robot, q, axis: int) -> np.ndarray:
 
 
 def held_reference(reference, robot, X, periods: int):
-    """A reference that holds the platform at ``X`` (m) for ``periods`` samples."""
+    """A reference that holds the platform at ``X`` (m) for ``periods`` samples.
+
+    Parameters
+    ----------
+    reference : Reference
+        The run's reference (its sampling period and the fields a reference carries).
+    robot : Robot
+        The robot whose inverse geometric model gives the joint positions.
+    X : ndarray, shape (m,)
+        Platform position held (m).
+    periods : int
+        Samples.
+    """
     q = robot.igm(np.asarray(X, dtype=float))
     Ts = float(reference.t[1] - reference.t[0])
     N, n, m = periods, q.size, len(X)
@@ -77,7 +131,19 @@ def held_reference(reference, robot, X, periods: int):
 
 def held_run(prepared, X, periods: int, stage: Component):
     """``prepared`` holding the platform at ``X`` for ``periods`` samples with the stage ``stage``:
-    plant, observer and supervisor rebuilt at rest there (the same truth, the same sensors)."""
+    plant, observer and supervisor rebuilt at rest there (the same truth, the same sensors).
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run whose scenario, sensors and truth are kept.
+    X : ndarray, shape (m,)
+        Platform position held (m).
+    periods : int
+        Samples.
+    stage : Component
+        The vibration stage run (e.g. :func:`excitation`).
+    """
     from pkmctl.plant.auxiliary import AuxPacked
     from pkmctl.plant.select import plant_of
 
@@ -132,7 +198,13 @@ class Experiment:
         return fs / self.excitation(fs)[1]
 
     def excitation(self, fs: float) -> tuple[np.ndarray, int]:
-        """The excitation samples (V) and the period (samples)."""
+        """The excitation samples (V) and the period (samples).
+
+        Parameters
+        ----------
+        fs : float
+            Sampling rate (Hz).
+        """
         if self.signal == "prbs":
             one = rm.prbs(10, 2, 1, self.amplitude, self.seed)
         else:
@@ -201,7 +273,19 @@ def _cached(key, prepared_ref, X, axis, experiment):
 
 def identify_cached(prepared, X, axis: int, experiment: Experiment = Experiment()) -> Identified:
     """:func:`identify_at`, memoised on what the experiment depends on (the plant's truth, sensors,
-    controller, observer and model sections): runs of one robot at several G share it."""
+    controller, observer and model sections): runs of one robot at several G share it.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run identified on (as :func:`identify_at`).
+    X : ndarray, shape (m,)
+        Platform position of the experiment (m).
+    axis : int
+        Task axis measured (0: x).
+    experiment : Experiment
+        The excitation and the fit.
+    """
     sc = prepared.scenario
     key = repr((sc.robot, sc.plant, sc.sensor, sc.controller, sc.observer, sc.model, sc.simulation,
                 sc.safety))

@@ -59,7 +59,33 @@ _H = 9
 
 @kernel(VIBRATION_STEP)
 def loop_shaping_stage_step(rp, vp, state, q_m, vhat, y_aux, ref, tau_prev, tau, u_aux):
-    """The scheduled loop-shaping stage (module docstring); ``state = [v, w (ND) | per design …]``."""
+    """The scheduled loop-shaping stage (module docstring); ``state = [v, w (ND) | per design …]``.
+
+    Parameters
+    ----------
+    rp : ndarray
+        The nominal robot's packed parameters (:mod:`pkmctl.robots.model`).
+    vp : ndarray
+        The stage's parameters: ``[ND, p, n, axis, reference column, f_0 (m/s²), scheduled, controller
+        length, state length]``, then per design its input direction, its joint position (rad) and its
+        packed controller.
+    state : ndarray
+        The stage's state, updated in place: see above.
+    q_m : ndarray
+        Quantized measured joint positions (rad), shape (n,).
+    vhat : ndarray
+        The observer's joint-velocity estimate (rad/s), shape (n,).
+    y_aux : ndarray
+        The platform accelerometer (m/s²), shape (a,); the entry ``axis`` is fed back.
+    ref : ndarray
+        The reference row (:data:`pkmctl.kernels.REFERENCE_ROW`).
+    tau_prev : ndarray
+        The joint torque sent in the previous period (N·m), shape (n,).
+    tau : ndarray
+        The controller's joint torque (N·m), left untouched.
+    u_aux : ndarray
+        Output: the auxiliary commands (the piezo amplifiers' input voltages, V), shape (p,).
+    """
     nd, p, n = int(vp[0]), int(vp[1]), int(vp[2])
     axis, col, f0, sched = int(vp[3]), int(vp[4]), vp[5], int(vp[6])
     lc, lst = int(vp[7]), int(vp[8])
@@ -267,7 +293,13 @@ class LoopShapingDamping:
                                 f"identification's frequency lines ({spacing:.3g} Hz apart): widen it")
 
     def design_points(self, prepared) -> list[np.ndarray]:
-        """The design points, m (class docstring)."""
+        """The design points, m (class docstring).
+
+        Parameters
+        ----------
+        prepared : PreparedRun
+            The run whose trajectory's end points span the design points.
+        """
         Xi, Xf = prepared.scenario.trajectory.for_robot(prepared.robot).endpoints()
         if self.schedule_points == 1:
             return [np.asarray(Xf, dtype=float)]
@@ -275,6 +307,13 @@ class LoopShapingDamping:
 
     def designs(self, prepared, points=None) -> list[Design]:
         """Identify and design at each point (default :meth:`design_points`), verified.
+
+        Parameters
+        ----------
+        prepared : PreparedRun
+            The run identified on.
+        points : list of ndarray, optional
+            Platform positions of the designs (m); default :meth:`design_points`.
 
         Raises
         ------
@@ -295,13 +334,35 @@ class LoopShapingDamping:
         return Design(idf, checked(d, f"at X = {np.round(idf.X, 4).tolist()} m"))
 
     def build(self, prepared, designs: list[Design] | None = None) -> Component:
-        """The compiled stage for ``prepared`` (designs identified on it unless given)."""
+        """The compiled stage for ``prepared`` (designs identified on it unless given).
+
+        Parameters
+        ----------
+        prepared : PreparedRun
+            The run.
+        designs : list of Design, optional
+            Verified designs; identified on ``prepared`` (:meth:`designs`) when not given.
+        """
         designs = designs if designs is not None else self.designs(prepared)
         return stage(prepared, designs, self.anti_windup, self.schedule, self.axis)
 
 
 def stage(prepared, designs: list[Design], anti_windup: bool, schedule: str, axis: int) -> Component:
-    """The compiled stage of ``designs`` on the run ``prepared`` (its amplifier, its reference layout)."""
+    """The compiled stage of ``designs`` on the run ``prepared`` (its amplifier, its reference layout).
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run: its amplifier's input limit (V), its robot and reference layout.
+    designs : list of Design
+        The designs, of the same order, one per scheduling point.
+    anti_windup : bool
+        Pack the controllers with the anti-windup on the amplifier's limit.
+    schedule : str
+        ``"nearest"`` (the design nearest the joint position) or ``"interpolated"``.
+    axis : int
+        Task axis of the measurement and of the damping (0: x).
+    """
     amp = piezo_of(prepared.scenario.plant).amplifier
     n, m = prepared.n, len(prepared.robot.axes)
     packed = [pack_controller(d.design, amp.input_limit, anti_windup=anti_windup) for d in designs]

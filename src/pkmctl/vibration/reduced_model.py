@@ -201,7 +201,13 @@ class FrequencyResponse:
     method: str = ""
 
     def band(self, f_lo: float, f_hi: float) -> FrequencyResponse:
-        """The estimate restricted to ``[f_lo, f_hi]`` Hz."""
+        """The estimate restricted to ``[f_lo, f_hi]`` Hz.
+
+        Parameters
+        ----------
+        f_lo, f_hi : float
+            Band edges (Hz).
+        """
         sel = (self.f_hz >= f_lo) & (self.f_hz <= f_hi)
         if np.count_nonzero(sel) < 4:
             raise IdentificationError(f"fewer than 4 frequencies in the band [{f_lo}, {f_hi}] Hz")
@@ -402,7 +408,13 @@ class ModalFit:
         return self.A, self.B, self.C, self.D
 
     def freqresp(self, f_hz) -> np.ndarray:
-        """Continuous frequency response of the model at ``f_hz`` (Hz), complex."""
+        """Continuous frequency response of the model at ``f_hz`` (Hz), complex.
+
+        Parameters
+        ----------
+        f_hz : float or array_like
+            Frequencies (Hz).
+        """
         s = 2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float))
         n = self.A.shape[0]
         x = np.linalg.solve(s[:, None, None] * np.eye(n) - self.A,

@@ -29,7 +29,15 @@ to 2.78 on the real axis and 2.83 on the imaginary one)."""
 
 def fastest_rate(scenario, robot) -> float:
     """The bending plant's fastest rate, rad/s: its highest free elastic frequency, the amplifier's, the
-    accelerometer's and the current loop's bandwidths (0 for a plant without arm bending)."""
+    accelerometer's and the current loop's bandwidths (0 for a plant without arm bending).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its plant, sensor and simulation sections).
+    robot : Robot
+        The nominal robot.
+    """
     bending = bending_of(scenario.plant)
     if bending is None:
         return 0.0
@@ -52,6 +60,13 @@ def fastest_rate(scenario, robot) -> float:
 def check_step(scenario, robot) -> None:
     """Refuse a bending plant whose fastest rate the RK4 step does not resolve (:data:`RK4_LIMIT`).
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its plant, sensor and simulation sections).
+    robot : Robot
+        The nominal robot.
+
     Raises
     ------
     ScenarioError
@@ -66,7 +81,15 @@ def check_step(scenario, robot) -> None:
 
 
 def channels(scenario, robot) -> np.ndarray:
-    """The auxiliary-channel vector of ``scenario`` (piezo commands, accelerometer readings)."""
+    """The auxiliary-channel vector of ``scenario`` (piezo commands, accelerometer readings).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its plant, sensor and simulation sections).
+    robot : Robot
+        The nominal robot.
+    """
     n, m = robot.n_joints, len(robot.axes)
     p = n if piezo_of(scenario.plant) is not None else 0
     stage = scenario.vibration.kind != "none"
@@ -78,6 +101,11 @@ def channels(scenario, robot) -> np.ndarray:
 
 def attach(prepared):
     """``prepared`` with its auxiliary channels and its vibration-control stage.
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run, before its auxiliary channels and stage are set.
 
     Raises
     ------
@@ -107,6 +135,13 @@ def aux_signals(prepared, logs: dict) -> dict[str, np.ndarray]:
     readings), ``vibration_state``; for a bending plant ``piezo_voltage`` (the amplifiers' outputs, V),
     ``eta`` (the modal coordinates, m) and ``theta_m`` / ``theta_m_dot`` (the motor side: the hubs,
     or the rotors behind a compliant transmission).
+
+    Parameters
+    ----------
+    prepared : PreparedRun
+        The run (its auxiliary-channel counts, stage and plant).
+    logs : dict
+        The loop's logs by name (``aux``, ``x``, ``vibration_state``).
     """
     p, a = prepared.aux_counts
     out: dict[str, np.ndarray] = {}
