@@ -44,7 +44,13 @@ JACKKNIFE_NFEV = 8
 
 
 def start_points(m: int) -> int:
-    """Candidates of the global stage for ``m`` parameters: ``max(16, 4 m)``."""
+    """Candidates of the global stage for ``m`` parameters: ``max(16, 4 m)``.
+
+    Parameters
+    ----------
+    m : int
+        Number of free parameters.
+    """
     return max(16, 4 * m)
 
 
@@ -98,11 +104,23 @@ class Evaluator:
         self._cache: dict[bytes, np.ndarray] = {}
 
     def values(self, u) -> list[float]:
-        """Unit coordinates → values in the keys' units."""
+        """Unit coordinates → values in the keys' units.
+
+        Parameters
+        ----------
+        u : array_like
+            Unit coordinates of a candidate, one per parameter, each in [0, 1].
+        """
         return [p.from_unit(x) for p, x in zip(self.model.params, u, strict=True)]
 
     def residuals(self, us: list[np.ndarray]) -> list[np.ndarray]:
-        """The weighted residual vectors at ``us``, in parallel chunks."""
+        """The weighted residual vectors at ``us``, in parallel chunks.
+
+        Parameters
+        ----------
+        us : list of ndarray
+            The candidates' unit coordinates (each in [0, 1] per parameter); cached ones are not rerun.
+        """
         found = {np.asarray(u).tobytes(): self._cache.get(np.asarray(u).tobytes()) for u in us}
         todo = list({k: u for u in us if found[(k := np.asarray(u).tobytes())] is None}.items())
         if todo:
@@ -117,18 +135,42 @@ class Evaluator:
         return [found[np.asarray(u).tobytes()] for u in us]
 
     def one(self, u) -> np.ndarray:
-        """The residual vector at ``u``."""
+        """The residual vector at ``u``.
+
+        Parameters
+        ----------
+        u : array_like
+            Unit coordinates of a candidate, one per parameter, each in [0, 1].
+        """
         return self.residuals([np.asarray(u, dtype=float)])[0]
 
 
 def cost_of(r: np.ndarray) -> float:
-    """``½‖r‖²``."""
+    """``½‖r‖²``.
+
+    Parameters
+    ----------
+    r : ndarray
+        Weighted residual vector (dimensionless).
+    """
     return 0.5 * float(r @ r)
 
 
 def jacobian(ev: Evaluator, u: np.ndarray, free: np.ndarray, central: bool = False) -> np.ndarray:
     """The Jacobian of the residuals in the free unit coordinates (forward or central differences,
-    one-sided at a bound), all columns evaluated together."""
+    one-sided at a bound), all columns evaluated together.
+
+    Parameters
+    ----------
+    ev : Evaluator
+        Evaluates the residuals.
+    u : ndarray
+        Unit coordinates of a candidate, one per parameter, each in [0, 1].
+    free : ndarray of bool
+        Which parameters are free (the Jacobian has one column per free one).
+    central : bool
+        Central differences where both steps stay in [0, 1]; else forward (backward at the upper bound).
+    """
     idx = np.flatnonzero(free)
     points, steps = [], []
     for i in idx:

@@ -53,7 +53,13 @@ class Journal:
 
     @staticmethod
     def key(u) -> str:
-        """The candidate's key: its unit coordinates to 12 digits."""
+        """The candidate's key: its unit coordinates to 12 digits.
+
+        Parameters
+        ----------
+        u : array_like
+            Unit coordinates of a candidate, one per parameter, each in [0, 1].
+        """
         return ",".join(f"{float(x):.12f}" for x in np.asarray(u, dtype=float))
 
     def costs(self) -> dict:
@@ -70,7 +76,15 @@ class Journal:
         return out
 
     def add(self, u, cost: float) -> None:
-        """Append one evaluated candidate (flushed at once)."""
+        """Append one evaluated candidate (flushed at once).
+
+        Parameters
+        ----------
+        u : array_like
+            Unit coordinates of a candidate, one per parameter, each in [0, 1].
+        cost : float
+            Its cost ``½‖r‖²`` (a non-finite cost is recorded as 1e300).
+        """
         line = json.dumps({"key": self.key(u), "cost": float(cost) if np.isfinite(cost) else 1e300})
         with open(self.path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")

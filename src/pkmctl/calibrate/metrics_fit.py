@@ -69,7 +69,13 @@ class MetricsModel:
     n_motors: int
 
     def runs(self, values_list) -> list[list]:
-        """Per candidate, per run: the Run, or the error that stopped it (one compiled batch)."""
+        """Per candidate, per run: the Run, or the error that stopped it (one compiled batch).
+
+        Parameters
+        ----------
+        values_list : list of list of float
+            The candidates: one value per parameter, in the keys' units.
+        """
         from pkmctl.loop import run_batch
         from pkmctl.scenario import scenario_from_dict, set_keys
 
@@ -88,7 +94,13 @@ class MetricsModel:
         return [[results[s] if isinstance(s, int) else s for s in row] for row in slots]
 
     def simulated(self, runs: list) -> np.ndarray:
-        """Each entry's metric from one candidate's runs (NaN where the run failed)."""
+        """Each entry's metric from one candidate's runs (NaN where the run failed).
+
+        Parameters
+        ----------
+        runs : list
+            One candidate's runs, one per scenario (a Run, or the error that stopped it).
+        """
         metrics = [None if isinstance(r, Exception) else r.metrics() for r in runs]
         out = np.full(len(self.entries), np.nan)
         for k, (j, path, _, _) in enumerate(self.entries):
@@ -100,7 +112,13 @@ class MetricsModel:
         return out
 
     def residuals_of(self, simulated: np.ndarray) -> np.ndarray:
-        """The residual vector of one candidate's simulated metrics."""
+        """The residual vector of one candidate's simulated metrics.
+
+        Parameters
+        ----------
+        simulated : ndarray
+            The candidate's metric of each entry (NaN where the run failed), in the metrics' units.
+        """
         y = np.array([e[2] for e in self.entries])
         t = np.array([e[3] for e in self.entries])
         r = (simulated - y) / t
@@ -187,6 +205,18 @@ def _run_datas(targets: Targets, layers) -> tuple[list[dict], list[tuple]]:
 
 def parameters_of(texts, targets: Targets, data: dict, n_motors: int) -> list[Parameter]:
     """The parameters: ``texts`` (``--param``) or the metrics file's own; every one checked.
+
+    Parameters
+    ----------
+    texts : list of str or None
+        The ``--param`` texts (``section.key``, ``section.key[i]``, ``section.key=LO:HI``, ``delay=LO:HI``);
+        None or empty: the metrics file's ``[fit] params``.
+    targets : Targets
+        The metrics file.
+    data : dict
+        The scenario data the keys are read from.
+    n_motors : int
+        Motors of the robot (the range of ``i``).
 
     Raises
     ------

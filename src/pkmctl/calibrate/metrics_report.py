@@ -27,7 +27,13 @@ def _unit(key: str, data: dict) -> str:
 
 
 def metrics_json(cal: MetricsCalibration) -> dict:
-    """``calibration.json``'s plain data."""
+    """``calibration.json``'s plain data.
+
+    Parameters
+    ----------
+    cal : MetricsCalibration
+        The calibration to reported metrics.
+    """
     params = []
     for p, prior, v, rng, verdict in zip(cal.params, cal.prior, cal.value, cal.ranges, cal.verdicts,
                                          strict=True):
@@ -51,7 +57,15 @@ def _num(v) -> float | None:
 
 
 def metrics_overlay_toml(cal: MetricsCalibration, command: str = "") -> str:
-    """``calibrated.toml``: the overlay, with its provenance in comments."""
+    """``calibrated.toml``: the overlay, with its provenance in comments.
+
+    Parameters
+    ----------
+    cal : MetricsCalibration
+        The calibration to reported metrics.
+    command : str
+        The command line that regenerates the overlay, recorded as a comment (empty: none).
+    """
     from pkmctl.scenario import _toml_value
 
     lines = [f"# Calibrated by pkmctl calibrate --to-metrics to {cal.targets.path.name}"
@@ -75,7 +89,15 @@ def metrics_overlay_toml(cal: MetricsCalibration, command: str = "") -> str:
 
 
 def metrics_markdown(cal: MetricsCalibration, js: dict) -> str:
-    """``calibration.md``."""
+    """``calibration.md``.
+
+    Parameters
+    ----------
+    cal : MetricsCalibration
+        The calibration to reported metrics.
+    js : dict
+        Its plain data (:func:`metrics_json`).
+    """
     from pkmctl.output import markdown_table
 
     rows = [[p["name"], p["unit"], f"{p['prior']:.4g}", f"{p['value']:.4g}",

@@ -127,7 +127,13 @@ class Model:
         return np.concatenate(out), offset
 
     def runs(self, values_list) -> list[list]:
-        """The model's runs (or the errors that stopped them) per candidate, per log, as one batch."""
+        """The model's runs (or the errors that stopped them) per candidate, per log, as one batch.
+
+        Parameters
+        ----------
+        values_list : list of list of float
+            The candidates: one value per parameter, in the keys' units.
+        """
         from pkmctl.errors import PkmctlError
         from pkmctl.loop import run_batch
         from pkmctl.scenario import scenario_from_dict
@@ -151,7 +157,13 @@ class Model:
         return [[results[s] if isinstance(s, int) else s for s in row] for row in slots]
 
     def residuals_of(self, runs: list) -> np.ndarray:
-        """The weighted residual vector of one candidate's runs (one per log)."""
+        """The weighted residual vector of one candidate's runs (one per log).
+
+        Parameters
+        ----------
+        runs : list
+            One candidate's runs, one per log (a run, or the error that stopped it).
+        """
         parts = []
         for run, measured, sigma in zip(runs, self.measured, self.sigmas, strict=True):
             for name, y in measured.items():

@@ -23,7 +23,13 @@ FOURTH_DIFFERENCE_GAIN = 70.0
 
 
 def white_noise(signal: np.ndarray) -> np.ndarray:
-    """``rms(Δ⁴s)/√70`` per column of ``signal`` (N, columns), in the signal's unit."""
+    """``rms(Δ⁴s)/√70`` per column of ``signal`` (N, columns), in the signal's unit.
+
+    Parameters
+    ----------
+    signal : ndarray, shape (N, columns)
+        Sampled signal, in any unit (the result is in the same unit).
+    """
     d4 = np.diff(np.asarray(signal, dtype=float), n=4, axis=0)
     return np.sqrt(np.mean(d4**2, axis=0) / FOURTH_DIFFERENCE_GAIN)
 

@@ -21,7 +21,13 @@ def _folder(kind: str) -> Path:
 
 
 def shipped(kind: str) -> list[str]:
-    """Names of the shipped files of ``kind`` (``"overlays"`` or ``"metrics"``)."""
+    """Names of the shipped files of ``kind`` (``"overlays"`` or ``"metrics"``).
+
+    Parameters
+    ----------
+    kind : str
+        ``"overlays"`` or ``"metrics"``.
+    """
     folder = _folder(kind)
     return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
 
@@ -41,6 +47,11 @@ def _resolve(path: str | Path, kind: str, what: str) -> Path:
 def resolve_layer(path: str | Path) -> Path:
     """A ``--with`` layer's path: ``path`` itself or the shipped overlay of that name.
 
+    Parameters
+    ----------
+    path : str or Path
+        A file, or the name of a shipped overlay.
+
     Raises
     ------
     ScenarioError
@@ -50,17 +61,35 @@ def resolve_layer(path: str | Path) -> Path:
 
 
 def resolve_layers(paths) -> list[Path]:
-    """:func:`resolve_layer` of each of ``paths`` (None: none)."""
+    """:func:`resolve_layer` of each of ``paths`` (None: none).
+
+    Parameters
+    ----------
+    paths : iterable of str or Path, or None
+        Files or names of shipped overlays.
+    """
     return [resolve_layer(p) for p in paths or []]
 
 
 def resolve_metrics(path: str | Path) -> Path:
-    """A metrics file's path: ``path`` itself or the shipped metrics file of that name."""
+    """A metrics file's path: ``path`` itself or the shipped metrics file of that name.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, or the name of a shipped metrics file.
+    """
     return _resolve(path, "metrics", "metrics file")
 
 
 def overlay_record(name: str) -> dict:
-    """The ``calibration.json`` record shipped beside the overlay ``name``."""
+    """The ``calibration.json`` record shipped beside the overlay ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Name of a shipped overlay.
+    """
     import json
 
     return json.loads((_folder("overlays") / f"{name}.json").read_text(encoding="utf-8"))

@@ -74,21 +74,39 @@ class Parameter:
         return self.key if self.index is None else f"{self.key}[{self.index}]"
 
     def to_unit(self, value: float) -> float:
-        """The unit coordinate of ``value`` (clipped into the bounds)."""
+        """The unit coordinate of ``value`` (clipped into the bounds).
+
+        Parameters
+        ----------
+        value : float
+            A value in the key's unit.
+        """
         v = min(max(float(value), self.low), self.high)
         if self.log:
             return math.log(v / self.low) / math.log(self.high / self.low)
         return (v - self.low) / (self.high - self.low)
 
     def from_unit(self, u: float) -> float:
-        """The value at unit coordinate ``u`` (clipped into [0, 1])."""
+        """The value at unit coordinate ``u`` (clipped into [0, 1]).
+
+        Parameters
+        ----------
+        u : float
+            Unit coordinate (0: the lower bound, 1: the upper).
+        """
         u = min(max(float(u), 0.0), 1.0)
         if self.log:
             return self.low * (self.high / self.low) ** u
         return self.low + u * (self.high - self.low)
 
     def scale(self, value: float) -> float:
-        """``d value / d u`` at ``value``: the factor from a unit-coordinate std to the key's unit."""
+        """``d value / d u`` at ``value``: the factor from a unit-coordinate std to the key's unit.
+
+        Parameters
+        ----------
+        value : float
+            A value in the key's unit.
+        """
         if self.log:
             return value * math.log(self.high / self.low)
         return self.high - self.low

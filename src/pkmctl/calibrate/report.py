@@ -34,7 +34,13 @@ def _num(v) -> float | None:
 
 
 def to_json(cal: Calibration) -> dict:
-    """Everything ``calibration.json`` records (module docstring)."""
+    """Everything ``calibration.json`` records (module docstring).
+
+    Parameters
+    ----------
+    cal : Calibration
+        The closed-loop output-error calibration.
+    """
     data = cal.logs[0].data
     names = [p.name for p in cal.params]
     params = []
@@ -86,7 +92,13 @@ def to_json(cal: Calibration) -> dict:
 
 
 def overlay_toml(cal: Calibration) -> str:
-    """``calibrated.toml``: the overlay, with its provenance in comments."""
+    """``calibrated.toml``: the overlay, with its provenance in comments.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The closed-loop output-error calibration.
+    """
     from pkmctl.scenario import _toml_value
 
     lines = ["# Calibrated by pkmctl calibrate (closed-loop output error) from:"]
@@ -110,7 +122,15 @@ def _fmt(v, digits: int = 4) -> str:
 
 
 def markdown(cal: Calibration, js: dict) -> str:
-    """``calibration.md``."""
+    """``calibration.md``.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The closed-loop output-error calibration.
+    js : dict
+        Its plain data (:func:`to_json`).
+    """
     from pkmctl.output import markdown_table
 
     rows = []
@@ -211,7 +231,17 @@ def _signals_figure(cal: Calibration, path: Path) -> list[Path]:
 
 
 def c_ok(log, name, cols) -> bool:
-    """Whether signal ``name`` fits the figure's grid of ``cols`` columns."""
+    """Whether signal ``name`` fits the figure's grid of ``cols`` columns.
+
+    Parameters
+    ----------
+    log : CalibrationLog
+        The measured log.
+    name : str
+        Name of one of its signals.
+    cols : int
+        Columns of the figure's grid.
+    """
     return log.signals[name].shape[1] <= cols
 
 
@@ -263,7 +293,15 @@ def _correlation_figure(cal: Calibration, path: Path) -> list[Path]:
 
 
 def write_outputs(cal: Calibration, out: Path) -> list[Path]:
-    """Write every output into ``out`` (a staging folder)."""
+    """Write every output into ``out`` (a staging folder).
+
+    Parameters
+    ----------
+    cal : Calibration
+        The closed-loop output-error calibration.
+    out : Path
+        The staging folder, existing.
+    """
     from pkmctl.output import write_json
 
     js = to_json(cal)
