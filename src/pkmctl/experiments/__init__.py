@@ -16,7 +16,15 @@ __all__ = ["EXPERIMENTS", "Experiment", "paper_scenario"]
 
 
 def paper_scenario(name: str, overrides: list[str] | None = None):
-    """Load one of the shipped scenarios (``pkmctl/scenarios/NAME.toml``) with ``--set`` overrides."""
+    """Load one of the shipped scenarios (``pkmctl/scenarios/NAME.toml``) with ``--set`` overrides.
+
+    Parameters
+    ----------
+    name : str
+        Name of a shipped scenario (``table4_dm`` …).
+    overrides : list of str, optional
+        ``--set`` overrides, ``section.key=value``.
+    """
     from pkmctl.scenario import load_scenario
 
     return load_scenario(name, overrides)

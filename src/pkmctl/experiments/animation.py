@@ -44,7 +44,13 @@ GIF = "animation_pd_dm_20G.gif"
 
 
 def nice_below(value: float) -> float:
-    """The largest of 1, 2, 5 × 10ⁿ not above ``value`` (> 0): a magnification easy to read."""
+    """The largest of 1, 2, 5 × 10ⁿ not above ``value`` (> 0): a magnification easy to read.
+
+    Parameters
+    ----------
+    value : float
+        A positive number (a magnification, dimensionless).
+    """
     exponent = math.floor(math.log10(value))
     return max(m * 10.0 ** exponent for m in (1, 2, 5) if m * 10.0 ** exponent <= value * (1 + 1e-12))
 

@@ -217,6 +217,11 @@ def _batch(scenarios: list) -> list[dict]:
 def select_observers(study: Study) -> tuple[dict, dict, dict]:
     """Every controller with every candidate observer at 20 G; the best observer of each.
 
+    Parameters
+    ----------
+    study : Study
+        The sizes of the study (cycles, candidate observers, extra overrides).
+
     Returns
     -------
     best : dict

@@ -36,7 +36,13 @@ def observers() -> dict:
 
 
 def move_frequencies(traj) -> dict[str, float]:
-    """Characteristic frequencies of a pick-and-place move, Hz."""
+    """Characteristic frequencies of a pick-and-place move, Hz.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The move (its cycle time and motion duration, s).
+    """
     return {"cycle": 1 / traj.cycle_time, "motion (1/T)": 1 / traj.duration,
             "2nd harmonic (2/T)": 2 / traj.duration, "3rd harmonic (3/T)": 3 / traj.duration}
 
@@ -74,7 +80,15 @@ def _resolution_figure(res: dict, out: Path) -> list[Path]:
 
 
 def reproduce(out: Path, progress=None) -> list[Path]:
-    """Write ``observers.md``, ``observers.json`` and the two figures into ``out``."""
+    """Write ``observers.md``, ``observers.json`` and the two figures into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write into.
+    progress : callable, optional
+        ``progress(description)``, called before each stage (None: silent).
+    """
     sc15 = paper_scenario("table6_hgo")
     sc20 = paper_scenario("table4_dm")
     robot, Ts = sc15.robot.robot(), sc15.simulation.Ts

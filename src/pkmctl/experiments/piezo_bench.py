@@ -264,14 +264,28 @@ def findings(rows: list, mode_hz: float) -> list[dict]:
 
 
 def onset_mm(rows: list) -> float | None:
-    """The smallest amplitude at which a loop's amplifier saturates in either test, mm (None: never)."""
+    """The smallest amplitude at which a loop's amplifier saturates in either test, mm (None: never).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The sweep's rows (:func:`sweep`): per amplitude (mm) and controller, the release and forced tests.
+    """
     hits = [r["amplitude_mm"] for r in rows if r["controller"] != "no control"
             and max(r["release"]["saturated_s"], r["forced"]["saturated_s"]) > 0]
     return min(hits) if hits else None
 
 
 def bench_summary(bench: vb.Bench, d: vb.BenchDesign) -> dict:
-    """The bench's arm, patches and loop as numbers."""
+    """The bench's arm, patches and loop as numbers.
+
+    Parameters
+    ----------
+    bench : Bench
+        The clamped arm, its patches and sampling.
+    d : BenchDesign
+        The identification and the H∞ design on it.
+    """
     arm = bench.arm
     return {"length_m": arm.length, "rho_kg_m": arm.rho, "EI_Nm2": arm.EI,
             "modes_hz": arm.frequencies_hz().tolist(),
@@ -375,7 +389,13 @@ CSV_HEADER = ["variant", "amplitude_mm", "controller", "settling_ms", "rms_tip_r
 
 
 def csv_rows(summary: dict) -> list[list]:
-    """One CSV row per variant, amplitude and controller (:data:`CSV_HEADER`)."""
+    """One CSV row per variant, amplitude and controller (:data:`CSV_HEADER`).
+
+    Parameters
+    ----------
+    summary : dict
+        The study's plain data (built by :func:`reproduce`: amplitudes, durations and the variants' rows).
+    """
     out = []
     for v in summary["variants"]:
         for r in v["rows"]:
@@ -441,7 +461,13 @@ def _introduction(summary: dict) -> list[str]:
 
 
 def markdown(summary: dict) -> str:
-    """The report section."""
+    """The report section.
+
+    Parameters
+    ----------
+    summary : dict
+        The study's plain data (built by :func:`reproduce`: amplitudes, durations and the variants' rows).
+    """
     nom = summary["variants"][0]
     lines = [*_introduction(summary), "**The paper's three findings, measured:**\n",
              markdown_table(["finding", "verdict", "measured"],
@@ -479,7 +505,15 @@ _STYLE = {"no control": ("k", "o"), "H∞, no anti-windup": ("C3", "s"), "H∞, 
 
 def design_figure(study_: dict, out: Path) -> list[Path]:
     """The identified model against its PRBS experiment and the true arm; the tip compliance with and
-    without the loop (the true arm, no saturation)."""
+    without the loop (the true arm, no saturation).
+
+    Parameters
+    ----------
+    study_ : dict
+        One variant's study (:func:`study`: its bench, design, sweep rows and kept time series).
+    out : Path
+        Folder to write the figure into.
+    """
     from pkmctl.vibration import reduced_model as rm
 
     bench, d = study_["bench"], study_["design"]
@@ -513,7 +547,15 @@ def _closed_compliance(G, K, f) -> np.ndarray:
 
 
 def sweep_figure(study_: dict, out: Path) -> list[Path]:
-    """Settling time, RMS, their cuts and the saturation against the amplitude, per controller."""
+    """Settling time, RMS, their cuts and the saturation against the amplitude, per controller.
+
+    Parameters
+    ----------
+    study_ : dict
+        One variant's study (:func:`study`: its bench, design, sweep rows and kept time series).
+    out : Path
+        Folder to write the figure into.
+    """
     rows = study_["rows"]
     fig, ax = subplots(2, 2, figsize=(12, 8.5))
     for name, (color, marker) in _STYLE.items():
@@ -544,7 +586,17 @@ def sweep_figure(study_: dict, out: Path) -> list[Path]:
 
 
 def time_figure(study_: dict, linear_mm: float, deep_mm: float, out: Path) -> list[Path]:
-    """Release responses at a linear and a saturated amplitude: tip deflection and amplifier output."""
+    """Release responses at a linear and a saturated amplitude: tip deflection and amplifier output.
+
+    Parameters
+    ----------
+    study_ : dict
+        One variant's study (:func:`study`: its bench, design, sweep rows and kept time series).
+    linear_mm, deep_mm : float
+        The linear and the saturated initial tip deflections shown (mm), among the kept ones.
+    out : Path
+        Folder to write the figure into.
+    """
     kept = study_["kept"]
     fig, ax = subplots(2, 2, figsize=(13, 7.5), sharex=True)
     for j, a in enumerate((linear_mm, deep_mm)):
@@ -565,7 +617,19 @@ def time_figure(study_: dict, linear_mm: float, deep_mm: float, out: Path) -> li
 
 def windup_figure(study_: dict, label: str, deep_mm: float, out: Path) -> list[Path]:
     """A variant whose controller winds up: its settling time against the amplitude, and its release from
-    ``deep_mm`` mm, per controller."""
+    ``deep_mm`` mm, per controller.
+
+    Parameters
+    ----------
+    study_ : dict
+        One variant's study (:func:`study`: its bench, design, sweep rows and kept time series).
+    label : str
+        The variant's label, for the titles.
+    deep_mm : float
+        The initial tip deflection of the release shown (mm), a kept one.
+    out : Path
+        Folder to write the figure into.
+    """
     fig, ax = subplots(1, 2, figsize=(13, 4.4))
     for name, (color, marker) in _STYLE.items():
         sel = _at(study_["rows"], name)

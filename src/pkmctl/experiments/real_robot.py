@@ -82,7 +82,13 @@ def overlay_path() -> Path:
 
 
 def scenarios(calibrated: bool) -> dict:
-    """The five runs, nominal (the paper's tables as ``pkmctl reproduce`` runs them) or calibrated."""
+    """The five runs, nominal (the paper's tables as ``pkmctl reproduce`` runs them) or calibrated.
+
+    Parameters
+    ----------
+    calibrated : bool
+        Layer the shipped overlay ``par2_real`` on each scenario.
+    """
     from pkmctl.scenario import load_scenario
 
     if not calibrated:
@@ -92,7 +98,13 @@ def scenarios(calibrated: bool) -> dict:
 
 
 def relative_error(ours: list[float], paper: list[float]) -> float:
-    """The largest ``|ours − paper|/|paper|`` over a cell's two numbers."""
+    """The largest ``|ours − paper|/|paper|`` over a cell's two numbers.
+
+    Parameters
+    ----------
+    ours, paper : list of float
+        The cell's two numbers, ours and the paper's (same unit).
+    """
     return max(abs(o - p) / abs(p) for o, p in zip(ours, paper, strict=True))
 
 
@@ -116,7 +128,13 @@ def cells(nominal: dict, calibrated: dict) -> list[dict]:
 
 
 def ranking(metrics: dict) -> list[str]:
-    """Table 6's observers from best to worst by the larger X error peak magnitude."""
+    """Table 6's observers from best to worst by the larger X error peak magnitude.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``(table, run) → Run.metrics()`` of the calibrated runs.
+    """
     runs = ("ABG", "LL", "HGO")
     size = {r: max(abs(v) for v in metrics[("table6", r)]["measured"]["error_peaks_mm"]["x"]) for r in runs}
     return sorted(runs, key=size.get)
@@ -130,7 +148,13 @@ def paper_ranking() -> list[str]:
 
 
 def plausibility(record: dict) -> list[list[str]]:
-    """Rows: parameter, value, slice range, plausible range, verdict."""
+    """Rows: parameter, value, slice range, plausible range, verdict.
+
+    Parameters
+    ----------
+    record : dict
+        The ``calibration.json`` record of the overlay (its ``parameters``).
+    """
     rows = []
     for p in record["parameters"]:
         lo, hi, unit = PLAUSIBLE.get(p["key"], (None, None, p.get("unit", "")))
@@ -156,7 +180,15 @@ LABELS = {("error_peaks_mm", "x"): "Error peaks (X) [mm]",
 
 
 def table_rows(entries: list[dict], table: str) -> tuple[list[str], list[list[str]]]:
-    """One Markdown table: per cell, ours (calibrated), the paper's, the nominal simulation's."""
+    """One Markdown table: per cell, ours (calibrated), the paper's, the nominal simulation's.
+
+    Parameters
+    ----------
+    entries : list of dict
+        The cells (:func:`cells`): ours, the paper's and the nominal values.
+    table : str
+        ``"table4"`` or ``"table6"``.
+    """
     chosen = [e for e in entries if e["table"] == table]
     runs = list(dict.fromkeys(e["run"] for e in chosen))
     header = ["Performance"] + [f"{r} {what}" for r in runs for what in ("(ours, calibrated)", "(paper)",
@@ -189,7 +221,19 @@ def _figure(label: tuple, nominal, calibrated, path: Path) -> list[Path]:
 
 
 def markdown(entries: list[dict], record: dict, rank: list[str], seconds: float) -> str:
-    """``real-robot.md``."""
+    """``real-robot.md``.
+
+    Parameters
+    ----------
+    entries : list of dict
+        The cells (:func:`cells`): ours, the paper's and the nominal values.
+    record : dict
+        The ``calibration.json`` record of the overlay.
+    rank : list of str
+        Table 6's observers from best to worst (:func:`ranking`).
+    seconds : float
+        Wall time of the experiment (s).
+    """
     t4 = [e for e in entries if e["fitted"]]
     t6 = [e for e in entries if not e["fitted"]]
     ok4 = sum(e["relative_error"] <= TABLE4_TARGET for e in t4)

@@ -31,7 +31,15 @@ def _demote(md: str) -> str:
 
 
 def markdown(folder: Path, meta: dict) -> str:
-    """The report's Markdown from the section files present in ``folder``."""
+    """The report's Markdown from the section files present in ``folder``.
+
+    Parameters
+    ----------
+    folder : Path
+        The folder holding the sections (``NAME.md`` per experiment).
+    meta : dict
+        The run's metadata (``version``: pkmctl's).
+    """
     parts = ["# Reproduction of Par2 control at very high accelerations with pkmctl\n",
              "Paper: *Nonlinear Control of Parallel Manipulators for Very High Accelerations Without "
              "Velocity Measurement: Stability Analysis and Experiments on Par2 Parallel Manipulator*. "
@@ -66,7 +74,15 @@ def _image(caption: str, src: str, folder: Path) -> str:
 
 
 def to_html(md: str, folder: Path) -> str:
-    """Convert the report's Markdown to one self-contained HTML page (figures embedded)."""
+    """Convert the report's Markdown to one self-contained HTML page (figures embedded).
+
+    Parameters
+    ----------
+    md : str
+        The report's Markdown.
+    folder : Path
+        The folder of the figures it links.
+    """
     out, para, lines = [], [], md.splitlines()
 
     def flush():
@@ -125,7 +141,13 @@ def to_html(md: str, folder: Path) -> str:
 
 
 def write(folder: Path) -> list[Path]:
-    """Write ``report.md`` and ``report.html`` into ``folder`` from the sections it holds."""
+    """Write ``report.md`` and ``report.html`` into ``folder`` from the sections it holds.
+
+    Parameters
+    ----------
+    folder : Path
+        The folder holding the sections; the report is written beside them.
+    """
     from importlib.metadata import PackageNotFoundError, version
 
     try:

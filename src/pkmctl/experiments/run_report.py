@@ -74,7 +74,13 @@ TIMING_ROWS = (("lateness", "Wake-up lateness"), ("compute", "Compute per period
 
 def timing_table(label_runs: dict) -> tuple[list[str], list[list[str]]] | None:
     """The timing of the runs made on a robot: lateness, compute and I/O percentiles (µs), missed
-    deadlines and overruns (per 10⁴ periods); None when every run is a simulation."""
+    deadlines and overruns (per 10⁴ periods); None when every run is a simulation.
+
+    Parameters
+    ----------
+    label_runs : dict
+        Label → Run (a run made on a robot has ``meta['timing']``).
+    """
     robots = {label: run.meta["timing"] for label, run in label_runs.items()
               if isinstance(run.meta.get("timing"), dict)}
     if not robots:
@@ -120,7 +126,15 @@ def notes(runs: dict) -> list[str]:
 
 def write(runs: dict, out: Path) -> list[Path]:
     """Write ``report.md`` and ``report.csv`` of ``runs`` (label → Run) into ``out``, and, when some
-    were made on a robot, their timing table (in ``report.md`` and ``report_timing.csv``)."""
+    were made on a robot, their timing table (in ``report.md`` and ``report_timing.csv``).
+
+    Parameters
+    ----------
+    runs : dict
+        Label → Run.
+    out : Path
+        Folder to write into.
+    """
     header, md, csv_rows = _rows(runs)
     text = ["# Runs compared\n", markdown_table(header, md),
             "Errors are X_d − X from the measured joints (the encoders through the direct geometric model), "

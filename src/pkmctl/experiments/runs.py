@@ -59,24 +59,48 @@ def gain_reading(gains_at: str, gear: float) -> str:
 
 
 def oscillation_cause(metrics: dict) -> str:
-    """``"structural vibration"`` or ``"closed-loop ringing"``: the cause the metrics name."""
+    """``"structural vibration"`` or ``"closed-loop ringing"``: the cause the metrics name.
+
+    Parameters
+    ----------
+    metrics : dict
+        One run's ``Run.metrics()``.
+    """
     return metrics["residual_oscillation"]["cause"]
 
 
 def saturation_cell(m: dict) -> str:
-    """Percentage of the periods whose torque command exceeded the limit, per joint."""
+    """Percentage of the periods whose torque command exceeded the limit, per joint.
+
+    Parameters
+    ----------
+    m : dict
+        One run's ``Run.metrics()``.
+    """
     sat = m.get("saturation")
     return " / ".join(f"{100 * v:.1f}" for v in sat["fraction"]) if sat else "—"
 
 
 def oscillation_row_label(metrics: dict) -> str:
-    """Row title of the residual oscillation in the dwells, naming its cause (ringing or vibration)."""
+    """Row title of the residual oscillation in the dwells, naming its cause (ringing or vibration).
+
+    Parameters
+    ----------
+    metrics : dict
+        Label → ``Run.metrics()`` of the runs of the table.
+    """
     causes = sorted({oscillation_cause(m) for m in metrics.values() if "residual_oscillation" in m})
     return f"Residual oscillation in the dwells ({' / '.join(causes) or 'not computed'}), platform x p-p [mm]"
 
 
 def oscillation_cell(m: dict) -> str:
-    """Peak-to-peak residual oscillation of the platform x in the worst dwell, mm."""
+    """Peak-to-peak residual oscillation of the platform x in the worst dwell, mm.
+
+    Parameters
+    ----------
+    m : dict
+        One run's ``Run.metrics()``.
+    """
     p2p = m.get("residual_oscillation", {}).get("platform_x_mm", {}).get("peak_to_peak")
     return "—" if p2p is None else f"{p2p:.3f}"
 
@@ -113,6 +137,14 @@ def simulate_all(scenarios: dict, out: Path, progress=None, what: str = "") -> t
 
 
 def figure_links(paths: list[Path], captions: dict[str, str]) -> str:
-    """Markdown image lines for the PNG files among ``paths`` (captions by file stem)."""
+    """Markdown image lines for the PNG files among ``paths`` (captions by file stem).
+
+    Parameters
+    ----------
+    paths : list of Path
+        Files written (only the PNG ones are linked).
+    captions : dict of str
+        Caption by file stem (default: the stem).
+    """
     return "\n".join(f"![{captions.get(p.stem, p.stem)}]({p.name})\n" for p in paths
                      if p.suffix == ".png")

@@ -57,7 +57,13 @@ ASSUMPTIONS = {
 
 
 def figure8(out: Path) -> tuple[dict, list[Path]]:
-    """Figure 8's numbers (38)–(41) and the curves f(‖s‖) (37), written as ``fig08_f_of_s.png``."""
+    """Figure 8's numbers (38)–(41) and the curves f(‖s‖) (37), written as ``fig08_f_of_s.png``.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write the figure into.
+    """
     nums = sa.figure8_numbers()
     fig, ax = subplots(figsize=(8, 4))
     for name, n in nums.items():
@@ -167,7 +173,15 @@ def analyse_run(run, plant, nominal, p: dict) -> tuple[dict, sa.ResidualBound | 
 
 
 def ceil_significant(x: float, digits: int = 3) -> float:
-    """``x`` rounded up to ``digits`` significant figures (so that the rounded value is ≥ ``x``)."""
+    """``x`` rounded up to ``digits`` significant figures (so that the rounded value is ≥ ``x``).
+
+    Parameters
+    ----------
+    x : float
+        The value (0 for a non-positive one).
+    digits : int
+        Significant figures kept.
+    """
     if x <= 0:
         return 0.0
     step = 10.0 ** (math.floor(math.log10(x)) - digits + 1)
@@ -246,6 +260,13 @@ def _bound_figure(scenario, cases: dict, curves: dict, out: Path) -> list[Path]:
 
 def bound_versus_simulation(scenario, out: Path):
     """Assumptions and the bound (57) against ``‖s(t)‖`` simulated with the oracle and the observer.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A Dual Mode scenario (its controller, robot, plant and observer).
+    out : Path
+        Folder to write the figures into.
 
     Returns
     -------
@@ -553,7 +574,19 @@ def _bound_md(analysis: dict) -> list[str]:
 
 
 def markdown(fig8: dict, analysis: dict | None, figures: list[Path] = (), name: str = "") -> str:
-    """The stability report in Markdown: prose, tables and the figures among ``figures``."""
+    """The stability report in Markdown: prose, tables and the figures among ``figures``.
+
+    Parameters
+    ----------
+    fig8 : dict
+        Figure 8's numbers (:func:`figure8`).
+    analysis : dict or None
+        The results of :func:`bound_versus_simulation` (None: Figure 8 only).
+    figures : list of Path
+        The figure files to link.
+    name : str
+        The analysed scenario's name (it names its figures).
+    """
     links = {p.stem: figure_links([p], _captions(analysis, name)) for p in figures}
     doc = ["# Stability analysis (section 5)\n"] + _figure8_md(fig8) + [links.get("fig08_f_of_s", "")]
     if analysis:

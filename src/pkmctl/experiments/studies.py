@@ -51,7 +51,15 @@ def _gains(scenario) -> str:
 
 
 def reproduce_loads(out: Path, progress=None) -> list[Path]:
-    """Payload study: ``loads.md``, ``loads.csv``, ``loads.json`` and its figure."""
+    """Payload study: ``loads.md``, ``loads.csv``, ``loads.json`` and its figure.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write into.
+    progress : callable, optional
+        ``progress(description)``, called before each stage (None: silent).
+    """
     if progress:
         progress("Loads: PD and DM, M_tp 0.5–2.0 kg, 20 G")
     labels = {"PD": "table4_pd", "DM": "table4_dm"}
@@ -109,7 +117,15 @@ def reproduce_loads(out: Path, progress=None) -> list[Path]:
 
 
 def reproduce_accelerations(out: Path, progress=None) -> list[Path]:
-    """Acceleration study: ``accelerations.md``, ``.csv``, ``.json`` and its figure."""
+    """Acceleration study: ``accelerations.md``, ``.csv``, ``.json`` and its figure.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write into.
+    progress : callable, optional
+        ``progress(description)``, called before each stage (None: silent).
+    """
     if progress:
         progress("Accelerations: 5–40 G, four controller–observer pairs")
     over = ["trajectory.mode=\"fixed_stroke\"", f"trajectory.stroke={STROKE}"]

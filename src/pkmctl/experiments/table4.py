@@ -55,7 +55,13 @@ def _cell(metric: str, pair: list[float]) -> str:
 
 
 def table(metrics: dict[str, dict]) -> tuple[list[str], list[list], list[list]]:
-    """Markdown rows and CSV rows of Table 4, ours beside the paper's."""
+    """Markdown rows and CSV rows of Table 4, ours beside the paper's.
+
+    Parameters
+    ----------
+    metrics : dict of dict
+        ``Run.metrics()`` by controller label (``PD``, ``DM``).
+    """
     header = ["Performance", "PD (ours)", "PD (paper)", "DM (ours)", "DM (paper)"]
     md, csv_rows = [], []
     for metric, axis, label in ROWS:

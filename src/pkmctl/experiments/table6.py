@@ -63,7 +63,13 @@ def _pair(v: list[float]) -> str:
 
 
 def table(metrics: dict) -> tuple[list[str], list[list], list[list]]:
-    """Markdown and CSV rows of Table 6, ours beside the paper's."""
+    """Markdown and CSV rows of Table 6, ours beside the paper's.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``Run.metrics()`` by observer label (``ABG``, ``LL``, ``HGO`` and the baselines).
+    """
     header = ["Performance"]
     for label in metrics:
         header += [f"{label} (ours)", f"{label} (paper)"] if label in PAPER else [
@@ -108,7 +114,15 @@ def table(metrics: dict) -> tuple[list[str], list[list], list[list]]:
 
 
 def reproduce(out: Path, progress=None) -> list[Path]:
-    """Run Table 6's scenarios and write the table, metrics, signals and figures into ``out``."""
+    """Run Table 6's scenarios and write the table, metrics, signals and figures into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write into.
+    progress : callable, optional
+        ``progress(description)``, called before each stage (None: silent).
+    """
     scs = scenarios()
     runs, metrics, written = simulate_all(scs, out, progress, "Table 6: DM, 15 G, ")
     header, rows, csv_rows = table(metrics)

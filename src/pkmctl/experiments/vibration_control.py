@@ -58,7 +58,17 @@ HIGH_GAIN = 60.0
 
 
 def scenario(g: float, extra=(), stroke: float | None = None):
-    """The paper's cycle at ``g`` G on the bending robot (stroke of the 20 G cycle unless given)."""
+    """The paper's cycle at ``g`` G on the bending robot (stroke of the 20 G cycle unless given).
+
+    Parameters
+    ----------
+    g : float
+        Requested peak acceleration (G).
+    extra : iterable of str
+        Further ``--set`` overrides (they take precedence over the bending robot's).
+    stroke : float, optional
+        Stroke (m); default the 20 G cycle's.
+    """
     base = paper_scenario("table4_dm")
     L = stroke if stroke is not None else base.trajectory.length
     given = {e.split("=")[0] for e in extra}
@@ -68,7 +78,15 @@ def scenario(g: float, extra=(), stroke: float | None = None):
 
 
 def run_with(sc, stage=None):
-    """Simulate ``sc`` with the vibration stage ``stage`` (a built Component) in place of its own."""
+    """Simulate ``sc`` with the vibration stage ``stage`` (a built Component) in place of its own.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    stage : Component, optional
+        A built vibration stage replacing the scenario's own (None: keep it).
+    """
     prepared = prepare(sc)
     if stage is not None:
         aux = prepared.aux.copy()
@@ -78,7 +96,13 @@ def run_with(sc, stage=None):
 
 
 def metrics(run) -> dict:
-    """The comparison's metrics of one run."""
+    """The comparison's metrics of one run.
+
+    Parameters
+    ----------
+    run : Run
+        A simulated run.
+    """
     m = run.metrics()
     ro = m["residual_oscillation"]["platform_x_mm"]
     out = {"platform_p2p_mm": ro["peak_to_peak"], "settling_s": ro["settling_time_s"],
@@ -100,7 +124,13 @@ def _cut(p2p: float, ref: float) -> float:
 
 
 def best_shaper(g: float = 20.0) -> tuple[list[str], dict]:
-    """The shaper (type, frequency) with the smallest residual at ``g``: its overrides and the search."""
+    """The shaper (type, frequency) with the smallest residual at ``g``: its overrides and the search.
+
+    Parameters
+    ----------
+    g : float
+        Requested peak acceleration (G).
+    """
     none = run_with(scenario(g))
     f_ring = none.metrics()["residual_oscillation"]["platform_x_mm"]["dominant_hz"]
     search = {}
@@ -113,7 +143,17 @@ def best_shaper(g: float = 20.0) -> tuple[list[str], dict]:
 
 
 def piezo_designs(schedule_points: int = 1, stroke: float | None = None, **kw):
-    """The loop-shaping kind and its designs on the nominal 20 G scenario (or another stroke)."""
+    """The loop-shaping kind and its designs on the nominal 20 G scenario (or another stroke).
+
+    Parameters
+    ----------
+    schedule_points : int
+        Design points along the path.
+    stroke : float, optional
+        Stroke (m); default the 20 G cycle's.
+    kw : dict
+        Further fields of the loop-shaping kind (e.g. ``weight_gain``, ``schedule``).
+    """
     kind = VIBRATION["loop_shaping"](**{**PIEZO, "schedule_points": schedule_points, **kw})
     sc = scenario(20.0, ['vibration.kind="loop_shaping"'], stroke)
     prepared = prepare(scenario(20.0, stroke=stroke))
@@ -123,7 +163,19 @@ def piezo_designs(schedule_points: int = 1, stroke: float | None = None, **kw):
 
 def stages(designs, kind, nominal, hot=None) -> dict:
     """The compiled stages of the remedies, built once on the nominal run (``hot``: the designs of
-    :data:`HIGH_GAIN`)."""
+    :data:`HIGH_GAIN`).
+
+    Parameters
+    ----------
+    designs : list of Design
+        The nominal loop-shaping designs.
+    kind : LoopShapingDamping
+        Their kind (schedule, axis).
+    nominal : PreparedRun
+        The nominal 20 G run the stages are built on.
+    hot : list of Design, optional
+        The designs of :data:`HIGH_GAIN` (None: not built).
+    """
     from pkmctl.vibration.piezo_damping import stage
 
     ep = VIBRATION["end_point"](**END_POINT)
@@ -224,7 +276,17 @@ def targets(remedies: dict, robust: dict, rigid: dict | None = None) -> list[dic
     With ``rigid`` (the metrics of DM + HGO on the rigid-arm robot), a remedy added after DM + HGO that
     acts on the bending is estimated to do no better than the rigid robot: its **ceiling** in each case
     is ``1 − p2p_rigid / p2p_case`` (the piezo loop's rows give the worst case's; an estimate, since
-    peak-to-peak values do not subtract)."""
+    peak-to-peak values do not subtract).
+
+    Parameters
+    ----------
+    remedies : dict
+        ``{G: {remedy: metrics row}}``, G as text (``"20.0"``).
+    robust : dict
+        :func:`robustness_cases`'s rows (may be empty).
+    rigid : dict, optional
+        The metrics of DM + HGO on the rigid-arm robot at 20 G.
+    """
     rows = remedies["20.0"]
     plain, r = _best(rows, lambda k: not k.startswith("shaper +") and k not in ("best shaper (7.1)",
                                                                                "no remedy (DM + HGO)"))
@@ -250,7 +312,15 @@ def targets(remedies: dict, robust: dict, rigid: dict | None = None) -> list[dic
 
 
 def robustness_cases(built: dict, shaper) -> dict:
-    """At 20 G with the nominal designs: bending frequency ±20 %, payload +1 kg."""
+    """At 20 G with the nominal designs: bending frequency ±20 %, payload +1 kg.
+
+    Parameters
+    ----------
+    built : dict
+        The built stages by remedy name (:func:`stages`).
+    shaper : list of str
+        The best shaper's overrides (:func:`best_shaper`).
+    """
     cases = {"bending −20 %": [f"plant.bending_hz={0.8 * F_BEND}"],
              "bending +20 %": [f"plant.bending_hz={1.2 * F_BEND}"],
              "payload +1 kg": ["plant.payload=1.0"]}
@@ -268,7 +338,13 @@ def robustness_cases(built: dict, shaper) -> dict:
 
 
 def scheduled_case(kind) -> dict:
-    """Three designs over a longer segment (the paper's stop points lie between them), interpolated."""
+    """Three designs over a longer segment (the paper's stop points lie between them), interpolated.
+
+    Parameters
+    ----------
+    kind : LoopShapingDamping
+        The nominal kind (its axis).
+    """
     from pkmctl.vibration.piezo_damping import stage
 
     base = paper_scenario("table4_dm").trajectory.length
@@ -288,7 +364,13 @@ def scheduled_case(kind) -> dict:
 
 def composite_summary(nominal) -> dict:
     """The flexibility-aware LQG's gains checked: the worst spectral radii of its closed loop and estimator
-    along the reference."""
+    along the reference.
+
+    Parameters
+    ----------
+    nominal : PreparedRun
+        The nominal 20 G run the design is made on.
+    """
     from pkmctl.vibration.composite import composite_design
 
     d = composite_design(VIBRATION["composite"](), nominal)
@@ -298,7 +380,13 @@ def composite_summary(nominal) -> dict:
 
 
 def design_summary(d) -> dict:
-    """The identified model and the design's verification numbers."""
+    """The identified model and the design's verification numbers.
+
+    Parameters
+    ----------
+    d : Design
+        A verified loop-shaping design and its identification.
+    """
     fit = d.identified.fit
     return {"X_m": d.identified.X.tolist(), "direction": d.identified.direction.tolist(),
             "modes_hz": fit.frequencies_hz.tolist(), "damping": fit.damping.tolist(),
@@ -307,7 +395,15 @@ def design_summary(d) -> dict:
 
 
 def route_rows(d, kind) -> list[dict]:
-    """SciPy against SLICOT on the identified model at 2 kHz, each route's claim against what it achieves."""
+    """SciPy against SLICOT on the identified model at 2 kHz, each route's claim against what it achieves.
+
+    Parameters
+    ----------
+    d : Design
+        A verified loop-shaping design and its identification.
+    kind : LoopShapingDamping
+        Its kind (weight gain and damping, margin).
+    """
     fit = d.identified.fit
     G = StateSpace(*fit.abcd)
     W1 = band_pass_weight(d.mode_hz, kind.weight_gain, kind.weight_zeta)
@@ -323,7 +419,17 @@ def route_rows(d, kind) -> list[dict]:
 
 
 def design_figures(d, kind, out: Path) -> list[Path]:
-    """The identified model against its experiment; singular values; ε claimed against achieved."""
+    """The identified model against its experiment; singular values; ε claimed against achieved.
+
+    Parameters
+    ----------
+    d : Design
+        A verified loop-shaping design and its identification.
+    kind : LoopShapingDamping
+        Its kind.
+    out : Path
+        Folder to write the figures into.
+    """
     from pkmctl.vibration import reduced_model as rm
 
     idf, fit = d.identified, d.identified.fit
@@ -358,7 +464,17 @@ def design_figures(d, kind, out: Path) -> list[Path]:
 
 
 def zoom_figures(runs: dict, g_levels, out: Path) -> list[Path]:
-    """Like Figures 22–26: the platform's residual oscillation in the last dwell per remedy, and p-p."""
+    """Like Figures 22–26: the platform's residual oscillation in the last dwell per remedy, and p-p.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{(G, remedy): Run}``.
+    g_levels : sequence of float
+        The peak accelerations compared (G).
+    out : Path
+        Folder to write the figure into.
+    """
     fig, axes = subplots(2, len(g_levels), figsize=(5 * len(g_levels), 8), squeeze=False)
     for j, g in enumerate(g_levels):
         names = [name for (gg, name) in runs if gg == g]
@@ -381,7 +497,17 @@ def zoom_figures(runs: dict, g_levels, out: Path) -> list[Path]:
 
 
 def saturation_figure(runs: dict, g_levels, out: Path) -> list[Path]:
-    """The piezo voltage with and without anti-windup at the highest G: the saturation."""
+    """The piezo voltage with and without anti-windup at the highest G: the saturation.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{(G, remedy): Run}``.
+    g_levels : sequence of float
+        The peak accelerations compared (G).
+    out : Path
+        Folder to write the figure into.
+    """
     g = max(g_levels)
     fig, ax = subplots(2, 1, figsize=(11, 6), sharex=True)
     for k, name in enumerate(("piezo H∞, anti-windup", "piezo H∞, no anti-windup")):
@@ -405,7 +531,17 @@ def _finished(fig, axes, path: Path) -> list[Path]:
 
 def lqg_figure(runs: dict, g_levels, out: Path) -> list[Path]:
     """The flexibility-aware LQG at the lowest G: the platform's error against DM + HGO, and its
-    Kalman filter's estimate of an arm's bending against the truth."""
+    Kalman filter's estimate of an arm's bending against the truth.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{(G, remedy): Run}``.
+    g_levels : sequence of float
+        The peak accelerations compared (G).
+    out : Path
+        Folder to write the figure into.
+    """
     g = min(g_levels)
     names = ("no remedy (DM + HGO)", COMPOSITE, f"shaper + {COMPOSITE}")
     fig, ax = subplots(2, 1, figsize=(11, 6.5), sharex=True)
@@ -452,7 +588,15 @@ def _row(name: str, r: dict) -> list[str]:
 
 
 def markdown(summary: dict, g_levels) -> str:
-    """The report section."""
+    """The report section.
+
+    Parameters
+    ----------
+    summary : dict
+        The experiment's plain data (targets, designs, remedies, robustness …).
+    g_levels : sequence of float
+        The peak accelerations compared (G).
+    """
     d = summary["designs"][0]
     lines = ["# Vibration control (sections 7.2 and 7.3) on the robot with bending arms\n",
              f"Par2 with one bending mode per arm ({F_BEND:g} Hz with the hubs held, ζ = 0.01), a pair of "

@@ -49,7 +49,15 @@ def _vib(run) -> dict:
 
 
 def modal(out: Path, scenario) -> tuple[dict, list[Path]]:
-    """The frequency maps and their ranges."""
+    """The frequency maps and their ranges.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write the figures into.
+    scenario : Scenario
+        The flexible-transmission scenario (its robot, transmission and trajectory).
+    """
     robot = scenario.robot.robot()
     t = Transmission(scenario.plant.f_n, scenario.plant.zeta)
     k, _ = t.stiffness(robot)
@@ -146,6 +154,11 @@ def _zoom_figure(runs: dict, g: float, out: Path) -> list[Path]:
 def growth(out: Path) -> tuple[dict, dict, list[Path]]:
     """Residual oscillation of DM with each observer from 15 to 30 G, the rigid baseline, the zooms.
 
+    Parameters
+    ----------
+    out : Path
+        Folder to write the figures into.
+
     Returns
     -------
     table : dict
@@ -187,7 +200,17 @@ def _remedy_scenario(profile: str, T: float, shaper: str, f_shape: float, zeta: 
 
 
 def remedies(out: Path, f_shape: float, zeta: float) -> tuple[dict, list[Path]]:
-    """Shapers and the optimised trajectory at 20 G, same cycle time, under the torque limit."""
+    """Shapers and the optimised trajectory at 20 G, same cycle time, under the torque limit.
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write the figures into.
+    f_shape : float
+        Frequency the shapers are tuned to (Hz).
+    zeta : float
+        Damping ratio the shapers assume (dimensionless).
+    """
     base = paper_scenario("table4_dm", FLEXIBLE)
     stroke = base.trajectory.length
     tau_max = base.plant.tau_max
@@ -234,7 +257,13 @@ SHORT = {"optimised (profile, timing and shaper)": "best of the search",
 
 
 def same_trajectories(chosen: dict) -> dict:
-    """``{trajectory key: [remedy labels]}``: the remedies that are one and the same trajectory."""
+    """``{trajectory key: [remedy labels]}``: the remedies that are one and the same trajectory.
+
+    Parameters
+    ----------
+    chosen : dict
+        Remedy label → key of its trajectory.
+    """
     groups: dict = {}
     for label, key in chosen.items():
         groups.setdefault(key, []).append(label)
@@ -242,7 +271,13 @@ def same_trajectories(chosen: dict) -> dict:
 
 
 def merged_label(labels: list[str]) -> str:
-    """One legend entry for remedies that are one trajectory, e.g. ``ZVD shaper (= best of the search)``."""
+    """One legend entry for remedies that are one trajectory, e.g. ``ZVD shaper (= best of the search)``.
+
+    Parameters
+    ----------
+    labels : list of str
+        Labels of remedies that are one trajectory, the first kept in full.
+    """
     first, *others = labels
     return first + (f" (= {' = '.join(SHORT.get(o, o) for o in others)})" if others else "")
 
