@@ -37,6 +37,11 @@ def steady_state_gain(Ts: float, jerk_psd: float, resolution: float) -> np.ndarr
         Power spectral density of the white jerk driving the model (rad²/s⁵).
     resolution : float
         Encoder resolution ``δ`` (rad); the measurement noise variance is ``δ²/12`` (at least 1e-18 rad²).
+
+    Raises
+    ------
+    ScenarioError
+        If the Riccati equation gives no finite gain (ill-conditioned).
     """
     T = Ts
     F = np.array([[1, T, T * T / 2], [0, 1, T], [0, 0, 1]])
