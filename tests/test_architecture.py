@@ -27,17 +27,17 @@ LAYERS = [
      ("sections", "scenario", "metrics", "figures", "animate")),
     ("log formats: MCAP, CDR, run files", ("telemetry.*",)),
     ("the run", ("run",)),
-    ("the compiled closed loop", ("loop",)),
+    ("the compiled closed loop", ("closed_loop", "loop")),
     ("identification", ("identify.*",)),
     ("hardware: the interface, CiA 402 drives, transports", ("hardware.*",)),
     ("simulated hardware: local, MuJoCo and process robots",
      ("hardware.local", "hardware.mujoco", "hardware.robot_sim", "hardware.sim_robot", "hardware.sim_ports",
       "hardware.packet_faults", "hardware.ethercat_slave.*")),
     ("services: the runtime, simulation, sweeps, tuning, benchmarks",
-     ("runtime.*", "simulation", "sweep.*", "tune", "bench.*", "calibrate.*")),
+     ("runtime.*", "simulation", "sweep.*", "objectives", "tune", "bench.*", "calibrate.*")),
     ("experiments: the paper's reproduction", ("experiments.*",)),
     ("commands, the command line, the package's face", ("commands.*", "cli", "")),
-    ("the entry point", ("entry",)),
+    ("the entry point", ("entry", "__main__")),
 ]
 """Layers, lowest first: a module imports its own layer and those below. A pattern ``pkg.*`` covers a
 package; an exact name wins over a package's pattern; ``""`` is ``pkmctl/__init__.py``."""

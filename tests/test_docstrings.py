@@ -1,4 +1,4 @@
-"""Numpydoc: every public callable (function, method, compiled kernel) of a documented package has a
+"""Numpydoc: every public callable (function, method, compiled kernel) of pkmctl has a
 summary and a Parameters section naming each of its parameters, in the manner of python-control's
 ``docstrings_test.py``. Checked on the source, so compiled kernels count as written."""
 
@@ -10,10 +10,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "pkmctl"
 
-DOCUMENTED = ("__init__", "columns", "compile_cache", "compiler", "entry", "errors", "kernels", "ranges",
-              "registry", "sections", "signals", "simulation", "supervisor")
-"""The packages and modules held to the rule (the top-level name under ``src/pkmctl``); the others are
-being brought to it, then join."""
+
 
 _SECTION = re.compile(r"^(Parameters|Returns|Yields|Raises|Warns|Attributes|Notes|Examples|See Also|"
                       r"Other Parameters|References|Methods)\n-{3,}\n", re.M)
@@ -72,8 +69,7 @@ def _arguments(fn: ast.FunctionDef) -> list[str]:
 def _modules():
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE)
-        top = rel.parts[0].removesuffix(".py")
-        if top in DOCUMENTED and "__pycache__" not in rel.parts:
+        if "__pycache__" not in rel.parts:
             yield ".".join(rel.with_suffix("").parts), path
 
 

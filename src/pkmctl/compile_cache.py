@@ -69,7 +69,7 @@ class UserWideLocator(_PackageStamp, caching.UserWideCacheLocator):
     """The user-wide cache, when the package's folder is not writable."""
 
 
-def kernels_cached(name: str = "loop.closed_loop") -> bool:
+def kernels_cached(name: str = "closed_loop.closed_loop") -> bool:
     """Whether the on-disk cache holds kernel ``name`` (``module.function``) compiled for these
     sources: False means the next command compiles every kernel it needs first (a minute or more).
 

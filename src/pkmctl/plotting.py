@@ -13,7 +13,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-__all__ = ["save_figure", "subplots"]
+__all__ = ["image_path", "save_figure", "subplots"]
 
 
 def subplots(nrows: int = 1, ncols: int = 1, **kwargs):
@@ -33,6 +33,23 @@ def subplots(nrows: int = 1, ncols: int = 1, **kwargs):
     return fig, fig.subplots(nrows, ncols, **grid)
 
 
+def image_path(path: Path, suffix: str) -> Path:
+    """``path`` with the image ``suffix``: an image suffix it has is replaced, any other dot in its name
+    is kept (``Path.with_suffix`` would turn ``run_a.b_errors`` into ``run_a.png``).
+
+    Parameters
+    ----------
+    path : Path
+        The file, with or without an image suffix.
+    suffix : str
+        ``".png"`` or ``".svg"``.
+    """
+    path = Path(path)
+    if path.suffix.lower() in (".png", ".svg"):
+        return path.with_suffix(suffix)
+    return path.with_name(path.name + suffix)
+
+
 def save_figure(fig: Figure, path: Path, svg: bool = False, dpi: int = 130) -> list[Path]:
     """Write ``fig`` as ``path.png`` (and ``path.svg`` if asked), each atomically; return the files.
 
@@ -41,14 +58,15 @@ def save_figure(fig: Figure, path: Path, svg: bool = False, dpi: int = 130) -> l
     fig : matplotlib.figure.Figure
         The figure (laid out tightly before writing).
     path : Path
-        Output path; its suffix, if any, is replaced (``path.with_suffix``).
+        Output path, without its image suffix (``.png`` or ``.svg`` given there is replaced); a dot in
+        the name, as in a scenario ``a.b`` or ``zoom_15.5G``, is kept.
     svg : bool
         Also write ``path.svg``.
     dpi : int
         Resolution of the PNG, dots per inch.
     """
     fig.tight_layout()
-    out = [path.with_suffix(".png")] + ([path.with_suffix(".svg")] if svg else [])
+    out = [image_path(path, ".png")] + ([image_path(path, ".svg")] if svg else [])
     for target in out:
         tmp = target.with_name(f".{target.name}.part")
         fig.savefig(tmp, dpi=dpi, format=target.suffix[1:])

@@ -21,6 +21,11 @@ shipped = shipped_files
 def resolve_layer(path: str | Path) -> Path:
     """A ``--with`` layer's path: ``path`` itself or the shipped overlay of that name.
 
+    Parameters
+    ----------
+    path : str or Path
+        A file, or the name of a shipped overlay.
+
     Raises
     ------
     ScenarioError
@@ -30,17 +35,35 @@ def resolve_layer(path: str | Path) -> Path:
 
 
 def resolve_layers(paths) -> list[Path]:
-    """:func:`resolve_layer` of each of ``paths`` (None: none)."""
+    """:func:`resolve_layer` of each of ``paths`` (None: none).
+
+    Parameters
+    ----------
+    paths : iterable of str or Path, or None
+        Files or names of shipped overlays.
+    """
     return [resolve_layer(p) for p in paths or []]
 
 
 def resolve_metrics(path: str | Path) -> Path:
-    """A metrics file's path: ``path`` itself or the shipped metrics file of that name."""
+    """A metrics file's path: ``path`` itself or the shipped metrics file of that name.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file, or the name of a shipped metrics file.
+    """
     return resolve_shipped(path, "metrics", "metrics file")
 
 
 def overlay_record(name: str) -> dict:
-    """The ``calibration.json`` record shipped beside the overlay ``name``."""
+    """The ``calibration.json`` record shipped beside the overlay ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A shipped overlay's name (``par2_real``).
+    """
     import json
 
     return json.loads((shipped_folder("overlays") / f"{name}.json").read_text(encoding="utf-8"))

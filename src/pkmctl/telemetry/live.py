@@ -462,7 +462,8 @@ def main(argv: list[str] | None = None) -> int:
     argv : list of str, optional
         The command line's arguments (default: ``sys.argv[1:]``).
     """
-    parser = argparse.ArgumentParser(prog="python -m pkmctl.telemetry.live", description=main.__doc__)
+    summary = main.__doc__.split("\n\n")[0]  # the help shows the summary, not the Parameters section
+    parser = argparse.ArgumentParser(prog="python -m pkmctl.telemetry.live", description=summary)
     parser.add_argument("--ring", required=True)
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT)
