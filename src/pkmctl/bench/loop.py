@@ -142,7 +142,10 @@ def batch_throughput(runs: int, mode: str) -> dict:
     base = load_scenario("table4_dm").to_dict()
     spec = SweepSpec(samples=[("plant.payload", "uniform", 0.0, 1.5)], n=runs, seed=0)
     cores = os.cpu_count() or 1
-    threads = numba.get_num_threads()
+    # asking Numba for its threads starts its thread pool (OpenMP's, where installed), after which the
+    # processes mode could not fork warm workers: the configured count is read instead, and the pool is
+    # started only by the modes that use it
+    threads = numba.config.NUMBA_NUM_THREADS
     cluster = None
     try:
         kwargs = {"workers": 1}
@@ -163,7 +166,8 @@ def batch_throughput(runs: int, mode: str) -> dict:
                 (time.perf_counter(), done)), **kwargs)
             elapsed = time.perf_counter() - t0
     finally:
-        numba.set_num_threads(threads)
+        if mode in ("serial", "prange"):
+            numba.set_num_threads(threads)
         if cluster is not None:
             cluster.close()
     periods = runs * PERIODS_PER_RUN
