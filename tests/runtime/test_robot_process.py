@@ -117,7 +117,7 @@ def _late_machine_failure(res: subprocess.CompletedProcess, session: Run | None)
     if trip and trip["reason"] in ("speed", "tracking", "joint_limit"):
         k = int(np.argmax(session["supervisor_mode"] > 0))
         recent = slice(max(k - AFTER_STALE, 0), k + 1)
-        blind = np.diff(session["counter"][recent], initial=session["counter"][recent][0]).max(initial=0)
+        blind = np.diff(session["counter"][recent], prepend=session["counter"][recent][0]).max(initial=0)
         return bool(np.any(session["fresh"][recent] == 0) or blind >= SafetyConfig().stale_run)
     return bool(trip and trip["reason"] in TIMING_TRIPS) or "0x8130" in res.stderr
 
