@@ -94,6 +94,10 @@ def _overload(session: Run | None, robot: dict, stale: bool = True,
         jump = int(np.max(np.diff(counter), initial=0)) - 1
         if jump >= stale_run:
             reasons.append(f"the robot skipped {jump} syncs at once (its sample counter jumped)")
+        lost = _stale_before_motion_trip(session)
+        if lost is not None:
+            reasons.append(f"the robot's sample of period {lost} came late, and a motion reflex tripped "
+                           f"within {AFTER_STALE} periods of it")
     stall_us = 1e6 * stale_run * 5e-4
     if robot.get("lateness_us") and robot["lateness_us"]["max"] >= stall_us:
         reasons.append(f"the robot process stalled {robot['lateness_us']['max'] / 1e3:.1f} ms at once, "
@@ -120,6 +124,19 @@ def _late_machine_failure(res: subprocess.CompletedProcess, session: Run | None)
         blind = np.diff(session["counter"][recent], prepend=session["counter"][recent][0]).max(initial=0)
         return bool(np.any(session["fresh"][recent] == 0) or blind >= SafetyConfig().stale_run)
     return bool(trip and trip["reason"] in TIMING_TRIPS) or "0x8130" in res.stderr
+
+
+def _stale_before_motion_trip(session: Run) -> int | None:
+    """The period of a stale sample within :data:`AFTER_STALE` periods before a motion reflex's trip
+    (speed, tracking, joint limit), as the session logged them; None when there is none. Near its
+    limits at full speed, one late sample is enough for the stop's prediction to trip: a late machine's
+    effect, counted by the session's own ``fresh`` flags."""
+    trip = session.meta.get("trip")
+    if not trip or trip["reason"] not in ("speed", "tracking", "joint_limit"):
+        return None
+    k = int(np.argmax(session["supervisor_mode"] > 0))
+    stale = np.flatnonzero(np.asarray(session["fresh"])[max(k - AFTER_STALE, 0):k + 1] == 0)
+    return int(stale[-1]) + max(k - AFTER_STALE, 0) if stale.size else None
 
 
 AFTER_STALE = 40
