@@ -188,14 +188,14 @@ def test_life_cycle():
     actual = [permille_to_torque(p, d) for p, d in zip(want, DRIVES, strict=True)]
     assert r.torque_actual == pytest.approx(actual)
     assert np.all(fb.statusword & 0x6F == 0x27)
-    assert fb.timestamp_ns == fb.counter * 500_000  # the simulated DC time: frames × period
+    assert fb.timestamp_ns == fb.counter * 500_000 + 250_000  # the simulated DC time: frames × period + phase
     r.deactivate()
     assert r.lifecycle is Lifecycle.INACTIVE and r.states == [SOD] * 3
     assert all(s.history[-1] == 9 for s in bus.drives) and all(s.applied_torque == 0 for s in bus.drives)
     stats = r.statistics()
     assert stats["frames_stale"] == 0 and stats["frames_fresh"] == stats["cycles"]
     assert stats["distributed_clocks"]
-    assert stats["dc_phase_ns"] == 0
+    assert stats["dc_phase_ns"] == -250_000  # half a period after SYNC0, in [−period/2, period/2)
     r.activate()  # again, from switch on disabled
     assert r.states == [OE] * 3
     r.close()
@@ -298,6 +298,28 @@ def test_a_frame_lost_while_the_receive_was_off_the_cpu_is_counted_descheduled(m
     assert stats["lost_frames"] == 2 and 1 <= stats["lost_frames_descheduled"] <= 2
     assert cycle(r, fb) and r.statistics()["lost_frames_descheduled"] == stats["lost_frames_descheduled"]
     r.close()
+
+
+def test_a_frame_that_passed_the_drives_just_after_a_sync0_is_stale_and_counted_ambiguous():
+    """Sent late, it may carry the inputs of the SYNC0 before the one its DC time is after: read as
+    fresh, its sample would be one period older than its counter says, and a speed from it twice
+    the true one. A frame at the guard's end is fresh again."""
+    r, bus = robot(input_guard_ns=40_000)
+    r.configure()
+    r.activate()
+    fb = Feedback(3)
+    cycle(r, fb)
+    assert cycle(r, fb)
+    before = fb.counter
+    bus.image.phase_ns = 39_999
+    assert not cycle(r, fb) and fb.counter == before
+    bus.image.phase_ns = 40_000
+    assert cycle(r, fb) and fb.counter == before + 2
+    stats = r.statistics()
+    assert stats["ambiguous_samples"] == 1 and stats["frames_stale"] == 1
+    r.close()
+    with pytest.raises(ValueError, match="input_guard_ns"):
+        robot(input_guard_ns=250_000)
 
 
 def test_host_timestamps_without_dc():

@@ -33,9 +33,11 @@ timestamp is the DC system time carried by the frame when the slaves have distri
 host's monotonic clock otherwise. With DC, the host loop should keep a constant phase to SYNC0:
 :meth:`EtherCATRobot.robot_time` says where SYNC0 is on the host's clock (the runtime sets its
 deadlines there plus its phase) and ``statistics()["dc_phase_ns"]`` is the phase of the last frame.
-So a sample latched at one SYNC0 comes with the frame read one period later, and the torque computed
-from it acts from the SYNC0 after that: two periods from the sample to the torque
-(:attr:`EtherCATRobot.command_delay`).
+The sample's SYNC0 is the last one before the frame's DC time; a frame that passed the drives within
+``input_guard_ns`` after a SYNC0 (sent late) is stale, since its sample may still be of the SYNC0
+before (``ambiguous_samples``). So a sample latched at one SYNC0 comes with the frame read one
+period later, and the torque computed from it acts from the SYNC0 after that: two periods from the
+sample to the torque (:attr:`EtherCATRobot.command_delay`).
 SOEM's receive is made non-blocking by :class:`~pkmctl.hardware.pysoem_bus.PysoemBus`.
 """
 
@@ -85,6 +87,10 @@ URL_SCHEME = "ethercat://"
 _ENABLE = CONTROLWORDS[Command.ENABLE_OPERATION]
 _DISABLE_VOLTAGE = CONTROLWORDS[Command.DISABLE_VOLTAGE]
 _QUICK_STOP = CONTROLWORDS[Command.QUICK_STOP]
+DEFAULT_INPUT_GUARD_NS = 50_000
+"""The default ``input_guard_ns`` of :class:`EtherCATRobot`, ns: a tenth of a 500 µs period. A frame
+the runtime sends on time leaves at its phase into the period (half of it by default), well clear of
+it; only a frame sent late, or delayed on the way, passes the drives this close after a SYNC0."""
 QUICK_STOP_OPTION = 2
 """0x605A written to every drive: on a quick stop, slow down on the quick-stop ramp, then *switch on
 disabled* (the drive brakes by itself: the robot side of a category 0 stop)."""
@@ -160,6 +166,13 @@ class EtherCATRobot(HardwareInterface):
         Timeout of receiving a frame, µs (the frame was sent a period earlier).
     sync0_shift_ns : int
         SYNC0 shift, ns.
+    input_guard_ns : int
+        With DC, a frame that passed the drives less than this after a SYNC0 (its DC time) is read
+        as stale and counted in ``ambiguous_samples``, ns: the drives may not have copied that
+        SYNC0's latch into their inputs yet, so its sample could be of the SYNC0 before, and read as
+        one period newer than it is (a speed estimate off by the ratio of the periods). Set it to
+        the drives' calc-and-copy time (ETG.1020, 0x1C33:06) where it is longer
+        (:data:`DEFAULT_INPUT_GUARD_NS`).
     bus : Bus, optional
         The network; default :class:`PysoemBus` on the URL's interface.
     """
@@ -173,7 +186,8 @@ class EtherCATRobot(HardwareInterface):
 
     def __init__(self, info: HardwareInfo, *, mapping: PdoMapping | Sequence[PdoMapping] | None = None,
                  max_permille: int | Sequence[int] | None = None, state_timeout: float = 3.0,
-                 receive_timeout_us: int = 200, sync0_shift_ns: int = 0, bus: Bus | None = None) -> None:
+                 receive_timeout_us: int = 200, sync0_shift_ns: int = 0,
+                 input_guard_ns: int = DEFAULT_INPUT_GUARD_NS, bus: Bus | None = None) -> None:
         super().__init__(self.info_of(info))
         self.url = URL_SCHEME + self.info.address
         self.ifname = parse_url(self.url)
@@ -191,6 +205,10 @@ class EtherCATRobot(HardwareInterface):
             self.ifname, receive_timeout_us=receive_timeout_us, state_timeout=state_timeout,
             sync0_shift_ns=sync0_shift_ns)
         self._shift_ns = sync0_shift_ns
+        if not 0 <= input_guard_ns < self._period_ns // 2:
+            raise ValueError(f"input_guard_ns must be in [0, period/2) = [0, {self._period_ns // 2}), "
+                             f"got {input_guard_ns}")
+        self._guard_ns = int(input_guard_ns)
         self._image: ProcessImage | None = None
         self._reset_cyclic_state()
 
@@ -212,8 +230,8 @@ class EtherCATRobot(HardwareInterface):
         self._sample_time = 0
         self._stats.update(dict.fromkeys((
             "frames_fresh", "frames_stale", "lost_frames", "lost_frames_descheduled", "wkc_errors",
-            "repeated_samples", "unread_frames", "reads_without_frame", "saturated", "mode_sdo_refused",
-            "stop_option_refused", "failed_disables"),
+            "repeated_samples", "ambiguous_samples", "unread_frames", "reads_without_frame", "saturated",
+            "mode_sdo_refused", "stop_option_refused", "failed_disables"),
             0))
         self._last_wkc = 0
         self._dc_sample: tuple[int, int] | None = None  # (sent, DC time) of the last fresh frame
@@ -371,6 +389,10 @@ class EtherCATRobot(HardwareInterface):
         # the drives' cycle: with DC, the SYNC0 the sample was latched at (a frame sent late, after a
         # SYNC0, brings a sample one cycle newer, and the counter says so), else the frames received
         cycle = (dc - self._shift_ns) // self._period_ns if dc is not None else self._cycle
+        if dc is not None and (dc - self._shift_ns) % self._period_ns < self._guard_ns:
+            self._stats["frames_stale"] += 1  # just after a SYNC0: of that SYNC0 or the one before?
+            self._stats["ambiguous_samples"] += 1
+            return False
         if dc is not None and cycle <= self._sample_cycle and self._stats["frames_fresh"]:
             self._stats["frames_stale"] += 1  # the sample of a SYNC0 already read (after a late frame)
             self._stats["repeated_samples"] += 1
@@ -597,7 +619,8 @@ class EtherCATRobot(HardwareInterface):
             The reads' ``reads``, ``fresh``, ``stale``, ``writes`` and ``errors``
             (:class:`HardwareInterface`); the frames': ``cycles`` (frames received or due),
             ``frames_fresh``, ``frames_stale`` (= ``lost_frames`` + ``wkc_errors`` +
-            ``repeated_samples``: with DC, a frame whose sample is of a SYNC0 already read),
+            ``repeated_samples`` + ``ambiguous_samples``: with DC, a frame whose sample is of a
+            SYNC0 already read, or that passed the drives within ``input_guard_ns`` after a SYNC0),
             ``lost_frames_descheduled`` (those of ``lost_frames`` lost in a receive this thread spent
             :data:`DESCHEDULED_NS` or more off the CPU: preempted, in interrupts or stolen by a
             hypervisor, so that the reply may have come in time and found no one polling: a busy host,

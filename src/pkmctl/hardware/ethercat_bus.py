@@ -173,7 +173,8 @@ class SimulatedImage:
     ----------
     drives : sequence of SimulatedDrive
     period_ns : int
-        Cycle time, ns (the DC time advances by it at each frame).
+        Cycle time, ns (the DC time advances by it at each frame; a frame passes the drives
+        :attr:`phase_ns` after its SYNC0, half a period unless set).
     latency : int
         Cycles between a drive processing its outputs and the master seeing the result (≥ 0).
     dc : bool
@@ -193,6 +194,8 @@ class SimulatedImage:
         self._miss: dict[int, int] = {}
         self._sent = 0
         self._dc_time = 0
+        self.phase_ns = period_ns // 2
+        """When the frames pass the drives after SYNC0, ns (set it to send them late)."""
         self.sent_ns = None  # its DC time counts frames: nothing on the host's clock to set it against
 
     def send(self) -> None:
@@ -221,12 +224,12 @@ class SimulatedImage:
         if frame is None:
             return EC_NOFRAME
         self.inputs, wkc = frame
-        self._dc_time = self._sent * self._period_ns
+        self._dc_time = self._sent * self._period_ns + self.phase_ns
         return wkc
 
     @property
     def dc_time_ns(self) -> int | None:
-        """Simulated DC time: frames sent × period, ns (None without DC)."""
+        """Simulated DC time: frames sent × period + :attr:`phase_ns`, ns (None without DC)."""
         return self._dc_time if self._dc else None
 
     def lose_frames(self, n: int = 1) -> None:

@@ -222,7 +222,8 @@ def test_the_backend_end_to_end_its_wire_captured_and_checked(link, drives, tmp_
     # no fault injected: a reply that comes back has every drive's working counter; a reply later than
     # the receive timeout (a busy machine) is a lost frame, counted, and so is the capture's
     assert stats["wkc_errors"] == 0
-    assert stats["frames_stale"] == stats["lost_frames"] + stats["repeated_samples"]
+    stale = stats["lost_frames"] + stats["repeated_samples"] + stats["ambiguous_samples"]
+    assert stats["frames_stale"] == stale
     assert stats["frames_fresh"] + stats["frames_stale"] == stats["cycles"] and fresh <= 1000
     frames = capture.read_capture(pcap)
     result = capture.check(frames)

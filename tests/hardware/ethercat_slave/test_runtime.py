@@ -136,7 +136,8 @@ def test_faulty_frames_are_stale_samples_counted_within_the_budget_and_trip_beyo
     # session's stale reads are among those the backend counted (lost, short, or a repeated sample).
     assert client["wkc_errors"] >= injected["bad_wkc"]
     assert client["lost_frames"] >= injected["dropped"] + injected["late"]
-    assert client["frames_stale"] == client["lost_frames"] + client["wkc_errors"] + client["repeated_samples"]
+    counted = ("lost_frames", "wkc_errors", "repeated_samples", "ambiguous_samples")
+    assert client["frames_stale"] == sum(client[c] for c in counted)
     assert 0 < stale <= min(WITHIN, client["frames_stale"])
 
     tight = 3

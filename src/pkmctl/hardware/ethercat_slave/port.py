@@ -15,7 +15,12 @@ ESC is in OP take the outputs of the last buffer the master wrote (controlword, 
 a command is fresh for the robot when every drive got a new buffer since the previous sync), and
 (:meth:`~EthercatPort.publish`) every drive latches its inputs into its SM3 buffer (statusword,
 position, torque, mode display, error code), which the next frames carry. So the inputs a frame
-brings are those of the last sync before it; the outputs it brings act from the next sync.
+brings are those of the last sync before it; the outputs it brings act from the next sync. A frame
+that comes in once the sync is due (this process woke late from ``select``, or was preempted while
+serving) is held, and answered right after that sync's latch: an ESC latches its inputs at SYNC0 in
+hardware, before any frame that passes it later, so a frame never carries the time of a sync with
+the sample of the one before (which the master would read as a sample one period old, and a speed
+twice the true one).
 
 **SYNC0.** When the master activates SYNC0 (0x0981) with the robot's period, the robot's syncs are
 moved onto the SYNC0 pulses (start time 0x0990 + m · cycle, mapped from the DC system time to
@@ -170,6 +175,7 @@ class EthercatPort(RobotPort):
         self._frame = np.frombuffer(self._buf, dtype=np.uint8)
         self._view = memoryview(self._buf)
         self._late: deque[tuple[int, bytes]] = deque()
+        self._held: bytes | None = None
         self._inject = FrameInjector(self.faults, seed)
         self._seen = np.zeros(robot.n, dtype=np.int64)
         self._latest = None
@@ -180,7 +186,7 @@ class EthercatPort(RobotPort):
         self.service = Lateness()
         self.cyclic_service = Lateness()
         self.stats = dict.fromkeys(("frames", "answered", "not_ethercat", "unanswered_link_down",
-                                    "send_errors", "sync0_anchored", "watchdog_trips"), 0)
+                                    "send_errors", "sync0_anchored", "watchdog_trips", "held_past_sync"), 0)
 
     # ---- between syncs
     def wait(self, pacer, k: int) -> int:
@@ -196,6 +202,8 @@ class EthercatPort(RobotPort):
         if self.line.sync_changed:
             self._sync_changed(pacer, k)
         target = pacer.deadline(k)
+        if self._held is not None:
+            self._answer_held()
         spin = pacer.spin_ns
         while True:
             now = now_ns()
@@ -205,10 +213,11 @@ class EthercatPort(RobotPort):
                 return now - target
             until = min(target, self._late[0][0]) if self._late else target
             remaining = until - now
-            self._serve((remaining - spin) * 1e-9 if remaining > spin else 0.0)
+            self._serve((remaining - spin) * 1e-9 if remaining > spin else 0.0, target)
 
-    def _serve(self, timeout: float) -> None:
-        """Answer every frame waiting, after up to ``timeout`` s for the first."""
+    def _serve(self, timeout: float, due: int) -> None:
+        """Answer every frame waiting, after up to ``timeout`` s for the first; a frame received at or
+        after ``due`` (the sync's deadline, ns) is held for after the sync (module docstring)."""
         sock = self._sock
         if timeout > 0 and not select.select((sock,), (), (), timeout)[0]:
             return
@@ -222,27 +231,42 @@ class EthercatPort(RobotPort):
             if address[2] == socket.PACKET_OUTGOING:
                 continue
             t0 = now_ns()
-            self.stats["frames"] += 1
-            if self._down:
-                self.stats["unanswered_link_down"] += 1
-                continue
-            if self.line.process(self._frame, n, t0) < 0:
-                self.stats["not_ethercat"] += 1
-                continue
-            cyclic = n > 16 and self._buf[16] in _CYCLIC
-            verdict = self._inject.verdict() if cyclic else None
-            if verdict == DROP:
-                continue
-            if verdict == BAD_WKC:
-                self._short_wkc(n)
-            if verdict == LATE:
-                self._late.append((t0 + round(1000 * self.faults.late_us), bytes(self._view[:n])))
-                continue
-            self._send(self._view[:n])
-            spent = now_ns() - t0
-            self.service.record(spent)
-            if cyclic:
-                self.cyclic_service.record(spent)
+            if t0 >= due:
+                self._held = bytes(self._view[:n])
+                self.stats["held_past_sync"] += 1
+                return
+            self._answer(n, t0)
+
+    def _answer_held(self) -> None:
+        """Answer the frame held over the sync just latched."""
+        held, self._held = self._held, None
+        self._buf[:len(held)] = held
+        self._answer(len(held), now_ns())
+
+    def _answer(self, n: int, t0: int) -> None:
+        """Pass the frame of ``n`` bytes in the buffer through the line at ``t0`` (ns) and send it back,
+        or not, as the faults say."""
+        self.stats["frames"] += 1
+        if self._down:
+            self.stats["unanswered_link_down"] += 1
+            return
+        if self.line.process(self._frame, n, t0) < 0:
+            self.stats["not_ethercat"] += 1
+            return
+        cyclic = n > 16 and self._buf[16] in _CYCLIC
+        verdict = self._inject.verdict() if cyclic else None
+        if verdict == DROP:
+            return
+        if verdict == BAD_WKC:
+            self._short_wkc(n)
+        if verdict == LATE:
+            self._late.append((t0 + round(1000 * self.faults.late_us), bytes(self._view[:n])))
+            return
+        self._send(self._view[:n])
+        spent = now_ns() - t0
+        self.service.record(spent)
+        if cyclic:
+            self.cyclic_service.record(spent)
 
     def _short_wkc(self, n: int) -> None:
         """The first datagram's working counter one short."""
