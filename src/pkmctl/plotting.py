@@ -50,13 +50,13 @@ def image_path(path: Path, suffix: str) -> Path:
     return path.with_name(path.name + suffix)
 
 
-def save_figure(fig: Figure, path: Path, svg: bool = False, dpi: int = 130) -> list[Path]:
+def save_figure(fig: Figure, path: Path, svg: bool = False, dpi: int = 130, tight: bool = True) -> list[Path]:
     """Write ``fig`` as ``path.png`` (and ``path.svg`` if asked), each atomically; return the files.
 
     Parameters
     ----------
     fig : matplotlib.figure.Figure
-        The figure (laid out tightly before writing).
+        The figure (laid out tightly before writing, unless ``tight`` is False).
     path : Path
         Output path, without its image suffix (``.png`` or ``.svg`` given there is replaced); a dot in
         the name, as in a scenario ``a.b`` or ``zoom_15.5G``, is kept.
@@ -64,8 +64,13 @@ def save_figure(fig: Figure, path: Path, svg: bool = False, dpi: int = 130) -> l
         Also write ``path.svg``.
     dpi : int
         Resolution of the PNG, dots per inch.
+    tight : bool
+        Lay the figure out tightly first; False keeps the margins it has (set by the caller with
+        ``subplots_adjust``), which saves a whole draw of the figure (a third of a second for six
+        panels of 2000 points).
     """
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     out = [image_path(path, ".png")] + ([image_path(path, ".svg")] if svg else [])
     for target in out:
         tmp = target.with_name(f".{target.name}.part")

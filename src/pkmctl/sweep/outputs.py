@@ -137,6 +137,20 @@ def _series(frame, spec, key: str) -> str | None:
     return None
 
 
+SCILIMITS = (-2, 4)
+"""Tick labels beyond 10⁻² and 10⁴ are scaled by a power of ten shown at the axis' end, so that none
+is wider than five characters and the fixed margins of :func:`_margins` hold them."""
+
+
+def _margins(fig, rows: int) -> None:
+    """Fixed margins for a grid of ``rows`` × 3 panels 4 × 3.2 in each: room for the tick labels, the
+    axis labels and the title, without the extra draw a tight layout takes (the end of every sweep
+    waits for this figure)."""
+    height = 3.2 * rows
+    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.55 / height, top=1 - 0.5 / height,
+                        wspace=0.3, hspace=0.9 / 3.2)
+
+
 def plot_metrics(frame, spec, base: dict, out: Path) -> list[Path]:
     """One figure per swept numeric parameter: every headline metric against it.
 
@@ -173,11 +187,13 @@ def plot_metrics(frame, spec, base: dict, out: Path) -> list[Path]:
                 style = "o-" if spec.samples == [] else "."
                 ax.plot(part[key], part[col], style, ms=4, label=label)
             ax.set(xlabel=_label(key, base), ylabel=HEADLINE[col])
+            ax.ticklabel_format(axis="both", style="sci", scilimits=SCILIMITS)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
         for ax in axes.ravel()[len(metrics):]:
             ax.axis("off")
         fig.suptitle(f"Metrics against {_label(key, base)}" + (f", by {group}" if group else ""))
+        _margins(fig, rows)
         safe = re.sub(r"[^A-Za-z0-9_]+", "_", key)
-        files += save_figure(fig, out / f"metrics_vs_{safe}")
+        files += save_figure(fig, out / f"metrics_vs_{safe}", tight=False)
     return files
