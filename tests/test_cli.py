@@ -86,6 +86,9 @@ def test_run_with_overrides_and_json(tmp_path):
       "--set", "controller.K_d=0"], "diverged at t ="),
     (["reproduce", "table99"], "unknown experiment"),
     (["bench", "--repeats", "1"], "repeats"),
+    (["bench", "--rt", "--logs"], "--rt and --logs are two different benchmarks"),
+    (["bench", "--batch-runs", "0", "--modes", "serial,quantum"], "--modes: unknown value 'quantum'"),
+    (["bench", "--transports", "can"], "--transports: unknown value 'can'"),
     # a delay as long as the run: no torque would reach the plant, which would fall with exit 0
     (["run", "SCENARIO", "--set", "plant.delay_samples=10000", "--set", "trajectory.cycles=1"],
      "not shorter than the run"),

@@ -339,8 +339,9 @@ def main() -> None:
         refuse_empty_values(sys.argv[1:])
         code = app(standalone_mode=False)
     except typer.Exit as ex:
-        code = ex.exit_code
+        code = ex.exit_code  # a command's own code, its message its own (robot-sim's 130 on Ctrl-C)
     except (typer.Abort, KeyboardInterrupt):
+        print(INTERRUPTED, file=sys.stderr)
         code = 130
     except typer.TyperException as err:  # usage errors: bad option, missing argument
         message = err.format_message() if hasattr(err, "format_message") else str(err)
@@ -357,8 +358,6 @@ def main() -> None:
         print("pkmctl: error: out of memory (lower the run's length or raise "
               "simulation.memory_limit_mb only as far as the machine allows)", file=sys.stderr)
         sys.exit(2)
-    if code == 130:
-        print(INTERRUPTED, file=sys.stderr)
     if isinstance(code, int) and code:
         sys.exit(code)
 

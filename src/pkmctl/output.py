@@ -21,8 +21,8 @@ from pathlib import Path
 
 from pkmctl.errors import PkmctlError
 
-__all__ = ["finite_json", "markdown_table", "staged_output", "why_no_folder", "writable_folder", "write_csv",
-           "write_json"]
+__all__ = ["finite_json", "markdown_table", "refuse_file_in_the_way", "staged_output", "why_no_folder",
+           "writable_folder", "write_csv", "write_json"]
 
 
 def why_no_folder(folder: Path) -> str:
@@ -49,10 +49,34 @@ def _folder_path(out: str | Path) -> Path:
     return Path(out)
 
 
-def _writable_folder(out: Path) -> bool:
-    """Create ``out`` (and its parents) if needed; True if this call created ``out``."""
+def refuse_file_in_the_way(out: str | Path) -> Path:
+    """``out`` as a path, refused in one line where a file stands at it or at one of its parents: the
+    one rule for every command's ``--out``, checked before anything is created.
+
+    Parameters
+    ----------
+    out : str or Path
+        The output folder (``--out``); an empty text is refused.
+
+    Raises
+    ------
+    PkmctlError
+        Naming the file that stands in the way.
+    """
+    out = _folder_path(out)
     if out.exists() and not out.is_dir():
         raise PkmctlError(f"--out {out} exists and is not a folder")
+    for part in out.absolute().parents:
+        if part.exists():
+            if not part.is_dir():
+                raise PkmctlError(f"cannot create --out {out}: {part} is a file, not a folder")
+            break
+    return out
+
+
+def _writable_folder(out: Path) -> bool:
+    """Create ``out`` (and its parents) if needed; True if this call created ``out``."""
+    refuse_file_in_the_way(out)
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)

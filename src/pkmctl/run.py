@@ -50,7 +50,7 @@ from pkmctl.output import finite_json
 
 __all__ = [
     "FLAGGED_SIGNALS", "Run", "assemble_run", "finite_signals", "measured_positions", "run_meta",
-    "supervisor_outcome", "task_positions"
+    "stop_reason", "supervisor_outcome", "task_positions"
 ]
 
 
@@ -403,6 +403,29 @@ def supervisor_outcome(safety: dict | None) -> dict:
         text = f"would have tripped: {what}"
     return {"mode": mode, "tripped": True, "acted": acted, "reason": trip["reason"], "t": trip["t"],
             "period": trip["period"], "category": trip.get("category"), "text": text}
+
+
+def stop_reason(meta: dict) -> str:
+    """Why a saved run ended before its trajectory, in words; empty if it did not. Its data then end in
+    a stop, which neither a model of the dynamics (``identify``) nor a simulation of the same run
+    (``calibrate``) can be fitted to.
+
+    Parameters
+    ----------
+    meta : dict
+        The run's metadata: its ``safety`` (:func:`supervisor_outcome`) and, for a robot session, its
+        ``outcome``.
+    """
+    safety = meta.get("safety")
+    trip = safety.get("trip") if isinstance(safety, dict) else None
+    if isinstance(safety, dict) and safety.get("mode") == "act" and isinstance(trip, dict):
+        when = trip.get("t")
+        at = f" at t = {when:g} s" if isinstance(when, int | float) else ""
+        return f"the supervisor stopped this run{at} ({trip.get('text') or trip.get('reason') or 'a trip'})"
+    outcome = meta.get("outcome")
+    if isinstance(outcome, str) and outcome != "completed":
+        return f"this robot session did not complete (outcome {outcome!r})"
+    return ""
 
 
 FLAGGED_SIGNALS = ("q_m", "qdot_hat", "tau_cmd", "tau", "observer_state", "controller_state")

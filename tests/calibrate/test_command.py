@@ -56,6 +56,34 @@ def test_a_truncated_log_is_refused(real_log, tmp_path):
     _refused([tmp_path / "cut.npz"], tmp_path / "out", "cut.npz")
 
 
+def test_a_log_that_ends_in_a_stop_is_refused_as_identify_refuses_it(real_log, tmp_path):
+    """A run the supervisor stopped (in simulation here), or a robot session that did not complete: its
+    data after the trip are the stop's, which no candidate model's simulation of the run makes."""
+    from pkmctl import load_scenario, simulate
+
+    stopped = tmp_path / "stopped.npz"
+    simulate(load_scenario("table4_dm", ['safety.in_simulation="act"', "safety.v_max=5"])).save(stopped)
+    _refused([stopped], tmp_path / "out", "supervisor stopped this run", "end in a stop")
+    _refused([real_log, "--validate", stopped], tmp_path / "out", "supervisor stopped this run")
+
+    def session_stopped(a):
+        meta = json.loads(str(a["__meta__"]))
+        a["__meta__"] = np.array(json.dumps({**meta, "outcome": "stopped"}))
+
+    _rewrite(real_log, tmp_path / "session.npz", session_stopped)
+    _refused([tmp_path / "session.npz"], tmp_path / "out", "did not complete", "'stopped'")
+
+
+def test_an_out_where_a_file_stands_is_refused_as_every_command_refuses_it(real_log, tmp_path):
+    (tmp_path / "f.toml").write_text("x = 1\n")
+    res = pkmctl("calibrate", str(real_log), "--out", str(tmp_path / "f.toml"), timeout=300)
+    want = f"pkmctl: error: --out {tmp_path / 'f.toml'} exists and is not a folder"
+    assert res.returncode == 2 and res.stderr.strip() == want
+    res = pkmctl("calibrate", str(real_log), "--out", str(tmp_path / "f.toml" / "cal"), timeout=300)
+    assert res.returncode == 2 and "f.toml is a file, not a folder" in res.stderr, res.stderr
+    assert (tmp_path / "f.toml").read_text() == "x = 1\n"
+
+
 def test_a_log_of_another_robot_is_refused(real_log, tmp_path):
     from pkmctl import load_scenario, simulate
 

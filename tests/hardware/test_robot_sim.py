@@ -116,16 +116,19 @@ class RobotProcess:
         return self
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> dict:
-        """Send ``sig``, wait for the exit; the exit JSON line (also kept in :attr:`stats`)."""
+        """Send ``sig``, wait for the exit (128 + the signal: 130 after a Ctrl-C, 143 after SIGTERM; 0
+        at the end of ``--duration``); the exit JSON line (also kept in :attr:`stats`)."""
+        expected = 0
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
+            expected = 128 + sig
         try:
             _, self.stderr = self.proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             _, self.stderr = self.proc.communicate()
             raise AssertionError("the robot did not exit on its signal") from None
-        assert self.proc.returncode == 0, self.stderr
+        assert self.proc.returncode == expected, self.stderr
         self.stats = json.loads(self.stderr.strip().splitlines()[-1])
         return self.stats
 
@@ -494,13 +497,34 @@ def test_existing_name_is_refused_and_left_alone(compiled):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signal_exits_0_and_removes_the_memory(compiled, sig):
+def test_a_signal_stops_it_cleanly_with_128_plus_its_number_and_removes_the_memory(compiled, sig):
     name = unique_name()
     with RobotProcess("--shm", name, shm=name) as robot:
         assert Path(f"/dev/shm/{name}").exists() and Path(shm_lock_path(name)).exists()
         stats = robot.stop(sig)
     assert stats["stopped_by"] == signal.Signals(sig).name
     assert not Path(f"/dev/shm/{name}").exists() and not Path(shm_lock_path(name)).exists()
+
+
+def test_pkmctl_robot_sim_exits_130_on_ctrl_c_with_its_statistics_not_nothing_was_written(compiled):
+    """The command a user types, in a terminal: Ctrl-C stops the robot cleanly (its statistics, and
+    its log when asked, are written), so it exits 130 without the "nothing was written" line."""
+    name = unique_name()
+    proc = subprocess.Popen([sys.executable, "-m", "pkmctl", "robot-sim", SCENARIO, "--shm", name],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_line(proc, READY_TIMEOUT) == "ready"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        for path in (f"/dev/shm/{name}", shm_lock_path(name)):
+            Path(path).unlink(missing_ok=True)
+    assert proc.returncode == 130, err
+    assert json.loads(err.strip().splitlines()[-1])["stopped_by"] == "SIGINT"
+    assert "nothing was written" not in err
 
 
 def test_robot_timing_over_2_s(compiled):

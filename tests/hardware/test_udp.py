@@ -43,6 +43,32 @@ def test_parse_address(text, address):
     assert parse_address(text) == address
 
 
+@pytest.mark.parametrize(("text", "least", "message"), [
+    ("[::1]:9000:1", 0, "numeric port"),
+    ("[::1]9000", 0, "[HOST]:PORT"),
+    ("[::1", 0, "[HOST]:PORT"),
+    ("[]:9000", 0, "[HOST]:PORT"),
+    ("h:70000", 0, "UDP port must be in [0, 65535], got 70000"),
+    ("h:0", 1, "must be in [1, 65535], got 0"),
+])
+def test_a_bad_address_names_what_is_wrong_with_it(text, least, message):
+    with pytest.raises(HardwareError) as err:
+        parse_address(text, least_port=least)
+    assert message in str(err.value)
+
+
+def test_rt_names_the_range_of_the_robots_port(tmp_path):
+    """``--robot udp://HOST:PORT`` needs a port to send to: 0 (pick a free one) and 70000 are refused,
+    with the range the robot's port has."""
+    from pkmctl import load_scenario
+    from pkmctl.runtime import connect
+
+    for port in (0, 70000):
+        with pytest.raises(HardwareError, match=r"the robot's UDP port \(udp://HOST:PORT\) must be in \[1, "
+                                                r"65535\], got " + str(port)):
+            connect(f"udp://127.0.0.1:{port}", load_scenario("table4_dm"))
+
+
 def test_no_robot_answers():
     port = free_udp_port()
     robot = UdpRobot(HardwareInfo(f"127.0.0.1:{port}", DRIVES, PERIOD), timeout=0.3)

@@ -4,7 +4,9 @@ A log is read by the one validated loader (:meth:`pkmctl.run.Run.load`: a trunca
 altered file, NaN samples, a time that does not increase are refused there), then checked for what
 output-error calibration needs besides: a sampling without gaps at the scenario's period, the
 encoder positions ``q_m`` and the torque ``tau`` (the command sent to the drives), and every log of
-one calibration being of the same robot (its kind and its ``[robot]`` section). The scenario of each
+one calibration being of the same robot (its kind and its ``[robot]`` section). A run that ended in
+a stop (:func:`pkmctl.run.stop_reason`) is refused: its data after the trip are the stop's, not the
+trajectory's, and the same rule refuses it to ``identify``. The scenario of each
 log (its controller, gains, observer and reference) is the one in its metadata, with the ``--with``
 layers laid over it: that is the prior model.
 """
@@ -85,11 +87,15 @@ def load_calibration_log(path, layers=()) -> CalibrationLog:
     PkmctlError
         Naming the file and the problem.
     """
-    from pkmctl.run import Run
+    from pkmctl.run import Run, stop_reason
     from pkmctl.scenario import layer_items, scenario_from_dict, set_keys
 
     path = Path(path)
     run = Run.load(path, signals=MEASURED_SIGNALS, purpose="to calibrate from", scenario=True)
+    stopped = stop_reason(run.meta)
+    if stopped:
+        raise CalibrationLogError(f"{path}: {stopped}: its data end in a stop, not in the trajectory; "
+                                  "calibrate from a run that completed")
     data = dict(run.meta["scenario"])
     for layer in layers:
         data, _ = set_keys(data, layer_items(Path(layer)))

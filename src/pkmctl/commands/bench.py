@@ -80,7 +80,7 @@ def bench(
     quiet_compiler()
     from pkmctl.compile_cache import kernels_cached
 
-    _check_choices(rt, transports, pacing, modes if batch_runs else None)  # bad input: before anything
+    _check_choices(rt, logs, transports, pacing, modes)  # bad input: before anything
     if not kernels_cached():
         say("pkmctl: bench: compiling the kernels for this version of the sources first (once; 1–3 minutes "
             "on 2 cores)")
@@ -156,15 +156,17 @@ def _print_loop(res: dict) -> None:
                else ""))
 
 
-def _check_choices(rt: bool, transports: str, pacing: str, modes: str | None) -> None:
-    """Refuse an unknown transport, pacing or batch mode in one line, before compiling or running."""
-    if rt:
-        from pkmctl.bench import realtime as rt_bench
+def _check_choices(rt: bool, logs: bool, transports: str, pacing: str, modes: str) -> None:
+    """Refuse ``--rt`` with ``--logs`` (each is instead of the loop's benchmark, and of the other), and
+    an unknown transport, pacing or batch mode whether or not this run uses it, in one line, before
+    compiling or running."""
+    if rt and logs:
+        raise PkmctlError("--rt and --logs are two different benchmarks: give one of them")
+    from pkmctl.bench import realtime as rt_bench
 
-        _choices(transports, rt_bench.TRANSPORTS, "--transports")
-        _choices(pacing, rt_bench.PACINGS, "--pacing")
-    elif modes is not None:
-        _choices(modes, BATCH_MODES, "--modes")
+    _choices(transports, rt_bench.TRANSPORTS, "--transports")
+    _choices(pacing, rt_bench.PACINGS, "--pacing")
+    _choices(modes, BATCH_MODES, "--modes")
 
 
 def _bench_rt(duration: float, transports: str, pacing: str, out: Path, json_: bool, live: bool) -> None:

@@ -102,8 +102,9 @@ def calibrate(
     from pkmctl.calibrate.parameters import parse_parameter
     from pkmctl.calibrate.report import write_outputs
     from pkmctl.errors import PkmctlError
-    from pkmctl.output import staged_output
+    from pkmctl.output import refuse_file_in_the_way, staged_output
 
+    refuse_file_in_the_way(out)  # its journal goes in there first
     layers = resolve_layers(with_)
     if to_metrics is not None:
         if logs or validate:

@@ -269,11 +269,15 @@ def robot_sim(
     from pkmctl.hardware.ethercat_slave.faults import FrameFaults
 
     frames = frames if frames != FrameFaults().as_dict() else None  # an EtherCAT option given: serve() checks
-    sim.serve(scenario_from_dict(data), shm=shm, udp=udp, allow_remote=remote,
-              q_start=float_list(start, "--start"), watchdog_periods=watchdog, duration=duration,
-              faults=faults, seed=seed, cpu=cpu, rt_priority=rt_priority, busy_wait=busy_wait,
-              ready=lambda address: print("ready", flush=True), log=log, link_down_after=link_down_after,
-              log_formats=formats, ethercat=ethercat, frame_faults=frames, live=live, live_rate=live_rate)
+    stats = sim.serve(scenario_from_dict(data), shm=shm, udp=udp, allow_remote=remote,
+                      q_start=float_list(start, "--start"), watchdog_periods=watchdog, duration=duration,
+                      faults=faults, seed=seed, cpu=cpu, rt_priority=rt_priority, busy_wait=busy_wait,
+                      ready=lambda address: print("ready", flush=True), log=log,
+                      link_down_after=link_down_after, log_formats=formats, ethercat=ethercat,
+                      frame_faults=frames, live=live, live_rate=live_rate)
+    code = sim.exit_code(stats["stopped_by"])
+    if code:
+        raise typer.Exit(code)  # stopped cleanly, its statistics (and log) written: not "nothing was written"
 
 
 def _code(text: str, option: str) -> int:

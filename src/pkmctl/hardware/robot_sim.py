@@ -88,8 +88,8 @@ from pkmctl.hardware.sim_robot import WATCHDOG_FAULT, SimulatedRobot
 from pkmctl.hardware.udp import parse_address
 from pkmctl.signals import handled
 
-__all__ = ["WATCHDOG_FAULT", "FaultConfig", "SimulatedRobot", "build_parser", "check_shm_name", "main",
-           "read_robot_log", "serve", "write_robot_log"]
+__all__ = ["WATCHDOG_FAULT", "FaultConfig", "SimulatedRobot", "build_parser", "check_shm_name", "exit_code",
+           "main", "read_robot_log", "serve", "write_robot_log"]
 
 FIFO_SPIN = 0.6
 """Under ``SCHED_FIFO`` the robot spins through this fraction of each period (it sleeps the rest, so
@@ -517,8 +517,22 @@ def _cli_frame_faults(args):
     return FrameFaults(**given)
 
 
+def exit_code(stopped_by: str | None) -> int:
+    """The exit code of a robot that stopped on ``stopped_by`` (a signal's name or None): 130 for a
+    Ctrl-C (SIGINT) and 143 for SIGTERM, as ``pkmctl rt``; 0 at the end of ``--duration``. Either way
+    it stopped cleanly, and its statistics and log are written.
+
+    Parameters
+    ----------
+    stopped_by : str or None
+        ``"SIGINT"``, ``"SIGTERM"`` or None (the statistics' ``stopped_by``).
+    """
+    return {"SIGINT": 130, "SIGTERM": 143}.get(stopped_by, 0)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: parse, serve, exit 0 (2 with one line on stderr on bad input).
+    """Entry point: parse, serve; the exit code of :func:`exit_code` (2 with one line on stderr on bad
+    input).
 
     Parameters
     ----------
@@ -526,7 +540,13 @@ def main(argv: list[str] | None = None) -> int:
         The command line's arguments (default: ``sys.argv[1:]``).
     """
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # until serve() installs its own
+    terminated = []
+
+    def until_served(signum, frame):  # until serve() installs its own handlers
+        terminated.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, until_served)
     try:
         faults = None
         if args.udp is not None:
@@ -548,15 +568,15 @@ def main(argv: list[str] | None = None) -> int:
 
         scenario = load_scenario(args.scenario, args.overrides)
         remote = args.udp is not None and not str(args.udp).isdigit()
-        serve(scenario, **options, allow_remote=remote, q_start=q_start, seed=args.seed,
-              ready=lambda address: print("ready", flush=True), log=args.log,
-              link_down_after=args.link_down_after, log_formats=formats)
+        stats = serve(scenario, **options, allow_remote=remote, q_start=q_start, seed=args.seed,
+                      ready=lambda address: print("ready", flush=True), log=args.log,
+                      link_down_after=args.link_down_after, log_formats=formats)
     except PkmctlError as err:
         print(f"robot-sim: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # stopped while loading: nothing was created yet
-        return 0
-    return 0
+        return exit_code("SIGTERM" if terminated else "SIGINT")
+    return exit_code(stats["stopped_by"])
 
 
 def _parse_start(text: str | None):

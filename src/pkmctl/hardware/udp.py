@@ -105,7 +105,8 @@ class SequenceTracker:
                 "reordered": self.reordered, "too_old": self.too_old}
 
 
-def parse_address(value, default_host: str = "127.0.0.1") -> tuple[str, int]:
+def parse_address(value, default_host: str = "127.0.0.1", least_port: int = 0,
+                  whose: str = "UDP port") -> tuple[str, int]:
     """``(host, port)`` of ``"[HOST:]PORT"`` (``"[::1]:PORT"`` for IPv6), a port number or a pair.
 
     Parameters
@@ -114,27 +115,38 @@ def parse_address(value, default_host: str = "127.0.0.1") -> tuple[str, int]:
         The address.
     default_host : str
         The host when only a port is given.
+    least_port : int
+        The lowest port allowed: 0 (a free port) where this process binds, 1 for a robot's.
+    whose : str
+        What the port is, for the message (``"the robot's port"``).
 
     Raises
     ------
     HardwareError
-        Not an address with a port in [0, 65535].
+        Not an address with a port in [``least_port``, 65535]; an IPv6 host not in brackets
+        followed by ``:PORT``.
     """
     if isinstance(value, tuple) and len(value) == 2:
         host, port = value
     elif isinstance(value, int):
         host, port = default_host, value
+    elif isinstance(value, str) and value.startswith("["):
+        host, bracket, port = value[1:].partition("]")
+        if not (bracket and host and port.startswith(":")) or "]" in port:
+            raise HardwareError(f"a UDP address with an IPv6 host is [HOST]:PORT, as [::1]:9000, got "
+                                f"{value!r}")
+        port = port[1:]
     elif isinstance(value, str):
         host, _, port = value.rpartition(":")
-        host = host.strip("[]") or default_host
+        host = host or default_host
     else:
         raise HardwareError(f"a UDP address is [HOST:]PORT, got {value!r}")
     try:
         port = int(port)
     except (TypeError, ValueError):
         raise HardwareError(f"a UDP address is [HOST:]PORT with a numeric port, got {value!r}") from None
-    if not 0 <= port <= 65535:
-        raise HardwareError(f"UDP port must be in [0, 65535], got {port}")
+    if not least_port <= port <= 65535:
+        raise HardwareError(f"{whose} must be in [{least_port}, 65535], got {port}")
     return str(host), port
 
 

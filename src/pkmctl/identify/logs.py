@@ -97,7 +97,7 @@ def load_log(path) -> RunLog:
         If the file is missing, not a valid run file, or lacks ``q_m``, ``tau`` or a valid scenario
         (:meth:`pkmctl.run.Run.load`).
     """
-    from pkmctl.run import Run
+    from pkmctl.run import Run, stop_reason
     from pkmctl.scenario import scenario_from_dict
 
     path = Path(path)
@@ -114,21 +114,7 @@ def load_log(path) -> RunLog:
         raise IdentificationError(f"{path}: {err}") from None
     truth, notes = (scenario_truth(sc, robot) if run.has_truth else (None, ()))
     return RunLog(q_m, tau, float(Ts), robot, truth, f"{path.name} (scenario {sc.name})", notes,
-                  _stop_of(run.meta, float(Ts)), path)
-
-
-def _stop_of(meta: dict, Ts: float) -> str:
-    """Why the run ended before its trajectory (empty if it did not)."""
-    safety = meta.get("safety")
-    trip = safety.get("trip") if isinstance(safety, dict) else None
-    if isinstance(safety, dict) and safety.get("mode") == "act" and isinstance(trip, dict):
-        when = trip.get("t")
-        at = f" at t = {when:g} s" if isinstance(when, int | float) else ""
-        return f"the supervisor stopped this run{at} ({trip.get('text') or trip.get('reason') or 'a trip'})"
-    outcome = meta.get("outcome")
-    if isinstance(outcome, str) and outcome != "completed":
-        return f"this robot session did not complete (outcome {outcome!r})"
-    return ""
+                  stop_reason(run.meta), path)
 
 
 def scenario_truth(scenario, robot) -> tuple[dict, tuple[str, ...]]:

@@ -60,9 +60,7 @@ def connect(url: str, scenario, *, rated_torque: float | None = None, q_start=No
     if scheme == "udp" and rest:
         from pkmctl.hardware.udp import UdpRobot, parse_address
 
-        host, port = parse_address(rest)
-        if port == 0:
-            raise HardwareError(f"--robot udp://HOST:PORT needs the robot's port (1-65535), got {url!r}")
+        parse_address(rest, least_port=1, whose="the robot's UDP port (udp://HOST:PORT)")
         return UdpRobot(HardwareInfo.of(scenario, rest, rated_torque))
     if scheme == "ethercat" and rest:
         from pkmctl.hardware.ethercat import EtherCATRobot

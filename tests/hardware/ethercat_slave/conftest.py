@@ -77,16 +77,18 @@ class SlaveProcess:
         return self
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 20.0) -> dict:
-        """Stop it; its exit statistics (the JSON line on its stderr)."""
+        """Stop it (exit code 128 + the signal); its exit statistics (the JSON line on its stderr)."""
+        expected = 0
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
+            expected = 128 + sig
         try:
             _, err = self.proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.communicate()
             raise AssertionError("the virtual drives did not exit on their signal") from None
-        assert self.proc.returncode == 0, err
+        assert self.proc.returncode == expected, err
         self.stats = json.loads(err.strip().splitlines()[-1])
         return self.stats
 
