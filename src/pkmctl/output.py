@@ -34,12 +34,16 @@ def why_no_folder(folder: Path) -> str:
     folder : Path
         The folder that is not there.
     """
+    blocking = _file_in_the_way(folder)
+    return f"{blocking} is a file, not a folder" if blocking else f"the folder {folder} does not exist"
+
+
+def _file_in_the_way(folder: Path) -> Path | None:
+    """The file standing at ``folder`` or at its nearest existing parent, None if that is a folder."""
     for part in (folder, *folder.parents):
         if part.exists():
-            if not part.is_dir():
-                return f"{part} is a file, not a folder"
-            break
-    return f"the folder {folder} does not exist"
+            return None if part.is_dir() else part
+    return None
 
 
 def _folder_path(out: str | Path) -> Path:
@@ -66,11 +70,9 @@ def refuse_file_in_the_way(out: str | Path) -> Path:
     out = _folder_path(out)
     if out.exists() and not out.is_dir():
         raise PkmctlError(f"--out {out} exists and is not a folder")
-    for part in out.absolute().parents:
-        if part.exists():
-            if not part.is_dir():
-                raise PkmctlError(f"cannot create --out {out}: {part} is a file, not a folder")
-            break
+    blocking = _file_in_the_way(out.absolute().parent)
+    if blocking:
+        raise PkmctlError(f"cannot create --out {out}: {blocking} is a file, not a folder")
     return out
 
 
