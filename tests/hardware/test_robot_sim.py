@@ -96,11 +96,16 @@ class RobotProcess:
         Command-line arguments after the scenario.
     shm : str, optional
         The shared-memory name it serves (removed at the end if the robot left it).
+    scenario : str
+        The scenario it simulates.
+    cli : bool
+        Start it as a user types it, ``pkmctl robot-sim``, instead of the module.
     """
 
-    def __init__(self, *args: str, shm: str | None = None, scenario: str = SCENARIO):
+    def __init__(self, *args: str, shm: str | None = None, scenario: str = SCENARIO, cli: bool = False):
         self.shm = shm
-        self.args = [sys.executable, "-m", "pkmctl.hardware.robot_sim", scenario, *args]
+        command = ["pkmctl", "robot-sim"] if cli else ["pkmctl.hardware.robot_sim"]
+        self.args = [sys.executable, "-m", *command, scenario, *args]
         self.proc: subprocess.Popen | None = None
         self.stats: dict | None = None
         self.stderr = ""
@@ -510,21 +515,9 @@ def test_pkmctl_robot_sim_exits_130_on_ctrl_c_with_its_statistics_not_nothing_wa
     """The command a user types, in a terminal: Ctrl-C stops the robot cleanly (its statistics, and
     its log when asked, are written), so it exits 130 without the "nothing was written" line."""
     name = unique_name()
-    proc = subprocess.Popen([sys.executable, "-m", "pkmctl", "robot-sim", SCENARIO, "--shm", name],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert wait_line(proc, READY_TIMEOUT) == "ready"
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        for path in (f"/dev/shm/{name}", shm_lock_path(name)):
-            Path(path).unlink(missing_ok=True)
-    assert proc.returncode == 130, err
-    assert json.loads(err.strip().splitlines()[-1])["stopped_by"] == "SIGINT"
-    assert "nothing was written" not in err
+    with RobotProcess("--shm", name, shm=name, cli=True) as robot:
+        stats = robot.stop(signal.SIGINT)  # asserts exit code 130
+    assert stats["stopped_by"] == "SIGINT" and "nothing was written" not in robot.stderr
 
 
 def test_robot_timing_over_2_s(compiled):
