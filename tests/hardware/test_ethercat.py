@@ -322,6 +322,21 @@ def test_a_frame_that_passed_the_drives_just_after_a_sync0_is_stale_and_counted_
         robot(input_guard_ns=250_000)
 
 
+def test_the_default_guard_is_a_tenth_of_a_short_period():
+    """At 10 kHz (100 µs) the default guard is 10 µs, not the 50 µs of half of such a period."""
+    bus = SimulatedBus(sim_drives())
+    r = EtherCATRobot(HardwareInfo("sim0", DRIVES, 0.0001), bus=bus, state_timeout=0.5)
+    r.configure()
+    r.activate()
+    fb = Feedback(3)
+    cycle(r, fb)
+    bus.image.phase_ns = 9_999
+    assert not cycle(r, fb)
+    bus.image.phase_ns = 10_000
+    assert cycle(r, fb) and r.statistics()["ambiguous_samples"] == 1
+    r.close()
+
+
 def test_host_timestamps_without_dc():
     r, _ = robot(bus_kwargs={"dc": False})
     r.configure()

@@ -171,8 +171,8 @@ class EtherCATRobot(HardwareInterface):
         as stale and counted in ``ambiguous_samples``, ns: the drives may not have copied that
         SYNC0's latch into their inputs yet, so its sample could be of the SYNC0 before, and read as
         one period newer than it is (a speed estimate off by the ratio of the periods). Set it to
-        the drives' calc-and-copy time (ETG.1020, 0x1C33:06) where it is longer
-        (:data:`DEFAULT_INPUT_GUARD_NS`).
+        the drives' calc-and-copy time (ETG.1020, 0x1C33:06) where it is longer. Default
+        :data:`DEFAULT_INPUT_GUARD_NS`, or a tenth of the period if that is shorter.
     bus : Bus, optional
         The network; default :class:`PysoemBus` on the URL's interface.
     """
@@ -187,7 +187,7 @@ class EtherCATRobot(HardwareInterface):
     def __init__(self, info: HardwareInfo, *, mapping: PdoMapping | Sequence[PdoMapping] | None = None,
                  max_permille: int | Sequence[int] | None = None, state_timeout: float = 3.0,
                  receive_timeout_us: int = 200, sync0_shift_ns: int = 0,
-                 input_guard_ns: int = DEFAULT_INPUT_GUARD_NS, bus: Bus | None = None) -> None:
+                 input_guard_ns: int | None = None, bus: Bus | None = None) -> None:
         super().__init__(self.info_of(info))
         self.url = URL_SCHEME + self.info.address
         self.ifname = parse_url(self.url)
@@ -205,6 +205,8 @@ class EtherCATRobot(HardwareInterface):
             self.ifname, receive_timeout_us=receive_timeout_us, state_timeout=state_timeout,
             sync0_shift_ns=sync0_shift_ns)
         self._shift_ns = sync0_shift_ns
+        if input_guard_ns is None:
+            input_guard_ns = min(DEFAULT_INPUT_GUARD_NS, self._period_ns // 10)
         if not 0 <= input_guard_ns < self._period_ns // 2:
             raise ValueError(f"input_guard_ns must be in [0, period/2) = [0, {self._period_ns // 2}), "
                              f"got {input_guard_ns}")
