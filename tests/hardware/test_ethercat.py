@@ -386,6 +386,27 @@ def test_fault_code_read_by_sdo_when_not_mapped():
     r.close()
 
 
+def test_a_fault_whose_code_cannot_be_read_says_why_and_is_counted(monkeypatch):
+    r, bus = robot()
+    r.configure()
+    r.activate()
+    fb = Feedback(3)
+
+    def no_answer(slave, index, subindex):
+        raise HardwareError(f"drive {slave}: SDO 0x{index:04X}:{subindex:02X} failed: WkcError(wkc=0)")
+
+    monkeypatch.setattr(bus, "sdo_read", no_answer)
+    bus.drives[0].inject_fault(0x7305)
+    with pytest.raises(DriveStateError) as info:
+        for _ in range(5):
+            cycle(r, fb)
+    assert info.value.drive == 0 and info.value.error_code is None
+    assert "its error code (0x603F) unread: drive 0: SDO 0x603F:00 failed: WkcError" in str(info.value)
+    assert r.statistics()["error_code_reads_failed"] >= 1
+    monkeypatch.undo()
+    r.close()
+
+
 def test_activate_resets_a_fault_present_at_start():
     sims = sim_drives()
     r, _ = robot(sims=sims)

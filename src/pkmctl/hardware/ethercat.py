@@ -233,9 +233,10 @@ class EtherCATRobot(HardwareInterface):
         self._stats.update(dict.fromkeys((
             "frames_fresh", "frames_stale", "lost_frames", "lost_frames_descheduled", "wkc_errors",
             "repeated_samples", "ambiguous_samples", "unread_frames", "reads_without_frame", "saturated",
-            "mode_sdo_refused", "stop_option_refused", "failed_disables"),
+            "mode_sdo_refused", "stop_option_refused", "failed_disables", "error_code_reads_failed"),
             0))
         self._last_wkc = 0
+        self._error_code_failure: list[str] = [""] * n  # why a faulted drive's 0x603F could not be read
         self._dc_sample: tuple[int, int] | None = None  # (sent, DC time) of the last fresh frame
         self._closed_image: dict | None = None
         self.halting = False
@@ -527,6 +528,8 @@ class EtherCATRobot(HardwareInterface):
         code = self._error_code_of(i)
         if code:
             text += f", error code 0x{code:04X}"
+        elif self._error_code_failure[i]:
+            text += f", its error code (0x603F) unread: {self._error_code_failure[i]}"
         mode = self.mode_display[i]
         if mode is not None and mode != CST:
             text += f", mode of operation display {mode} (not CST = 10)"
@@ -537,7 +540,9 @@ class EtherCATRobot(HardwareInterface):
             return self.error_code[i]
         try:
             return self._sdo_value(i, Index.ERROR_CODE, 0, "H")
-        except HardwareError:
+        except HardwareError as exc:  # the fault is reported without its code, and says why
+            self._stats["error_code_reads_failed"] += 1
+            self._error_code_failure[i] = str(exc)
             return None
 
     # ---- cyclic interface

@@ -201,16 +201,18 @@ class PysoemBus:
 
     def _sdo(self, slave: int, index: int, subindex: int, call):
         """One SDO transfer; a transfer SOEM gave up on for want of an answer (``WkcError``: a mailbox
-        frame lost, or a slave that did not answer within SOEM's timeouts) is tried
+        frame lost, or a slave that did not answer within SOEM's timeouts) or on an answer that was not
+        its own (``PacketError``: an unexpected mailbox frame, e.g. one a busy host read late) is tried
         :data:`SDO_ATTEMPTS` times in all (counted). An upload or a download of a value is the same
-        transfer the second time."""
+        transfer the second time; an abort (``SdoError``) is the slave's answer and is not retried."""
         pysoem = self._pysoem
         for attempt in range(SDO_ATTEMPTS):
             try:
                 with _sdo_errors(pysoem, slave, index, subindex):
                     return call(self._master.slaves[slave])
             except HardwareError as exc:
-                if attempt + 1 == SDO_ATTEMPTS or not isinstance(exc.__cause__, pysoem.WkcError):
+                again = isinstance(exc.__cause__, (pysoem.WkcError, pysoem.PacketError))
+                if attempt + 1 == SDO_ATTEMPTS or not again:
                     raise
                 self.report["sdo_retries"] += 1
         return None

@@ -287,7 +287,7 @@ def test_a_drive_fault_its_code_its_emergency_and_the_fault_reset(compiled):  # 
             assert robot.states == [State.OPERATION_ENABLED] * 2
             with pytest.raises(DriveStateError) as err:
                 _run(robot, 4000)
-            assert err.value.drive == 1 and err.value.error_code == 0x2310
+            assert err.value.drive == 1 and err.value.error_code == 0x2310, (str(err.value), bus.report)
             assert err.value.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)
             assert any(e["drive"] == 1 and e["error_code"] == 0x2310 for e in bus.emergencies)
             assert robot.fault_code == 0x2310
