@@ -633,7 +633,9 @@ class EtherCATRobot(HardwareInterface):
             hypervisor, so that the reply may have come in time and found no one polling: a busy host,
             not the network), ``unread_frames`` (a frame sent and never read), ``reads_without_frame``,
             ``saturated`` (torque commands clipped), ``mode_sdo_refused``, ``failed_disables`` (a
-            failed activation whose clean-up also failed), ``expected_wkc``,
+            failed activation whose clean-up also failed), ``error_code_reads_failed`` (a faulted
+            drive's 0x603F that could not be read by SDO: the fault is reported without its code, and
+            its message says why), ``expected_wkc``,
             ``last_wkc``, ``torque_limit_permille``, ``distributed_clocks`` and ``dc_phase_ns`` (phase
             of the last frame's DC time to SYNC0, in [−period/2, period/2), or None); with pysoem also
             ``drives`` (each slave's name), ``emergencies`` (the first ones: drive, error code and
