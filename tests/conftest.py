@@ -8,11 +8,20 @@ late. The other worker's tests run beside them, as any other work on a busy mach
 less of the CPU: each real-time test runs at nice :data:`REAL_TIME_NICE` (where the system allows
 it), so that the loops the test itself runs (a pysoem master, a live client) are not starved by the
 other worker. Measured without it: a test's own 2 kHz master ran at a median period of 942 µs.
+
+On a fresh machine every kernel compiles once, and most compile when their module is imported, that
+is while each worker collects: the workers import the modules in the same order, so one compiled
+while the other waited on its lock (:func:`pkmctl.compile_cache.compile_lock`), 2.7 minutes of one
+core measured before the first test. Each worker therefore imports the compiled modules first, from
+its own place in their list (:func:`pytest_configure`), and the two compile different kernels at once.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
+from pathlib import Path
 
 import pytest
 
@@ -21,6 +30,39 @@ REAL_TIME = ("tests/runtime/", "tests/hardware/", "tests/telemetry/test_live.py"
 """The modules of the real-time group (paths from the repository's root)."""
 REAL_TIME_NICE = -10
 """The nice value of a real-time test's process (and so of the processes it starts)."""
+
+
+PACKAGE = Path(importlib.util.find_spec("pkmctl").origin).parent
+"""The installed package's folder (finding it imports nothing heavy)."""
+
+
+def compiled_modules(package: Path = PACKAGE) -> list[str]:
+    """The modules of the package that compile kernels (those importing :mod:`pkmctl.compiler`), sorted.
+
+    Parameters
+    ----------
+    package : Path
+        The package's folder.
+    """
+    names = []
+    for path in sorted(package.rglob("*.py")):
+        if "from pkmctl.compiler import" in path.read_text(encoding="utf-8"):
+            parts = path.relative_to(package.parent).with_suffix("").parts
+            names.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return names
+
+
+def pytest_configure(config) -> None:
+    """On an xdist worker, import the compiled modules before collecting, each worker starting at its
+    own share of their list (worker ``i`` of ``n`` at ``i/n`` of it, wrapping round), so that on a
+    fresh machine the workers compile different kernels at once (module docstring)."""
+    worker = getattr(config, "workerinput", None)
+    if worker is None:
+        return
+    modules = compiled_modules()
+    start = int(worker["workerid"].removeprefix("gw")) * len(modules) // max(1, int(worker["workercount"]))
+    for name in modules[start:] + modules[:start]:
+        importlib.import_module(name)
 
 
 def group_of(path: str) -> str:

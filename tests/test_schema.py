@@ -123,6 +123,28 @@ NUMERIC = [(sec, cls, f) for sec, cls, f in KEYS if typing.get_type_hints(cls)[f
 MEMORY_BOUND = 512 * 2**20  # B: a run of the short scenario needs a few MiB
 
 
+_COMPILED: set = set()
+"""The sections' kinds whose kernels :func:`_compiled_outside_tracemalloc` has compiled."""
+
+
+def _with_section(sec, cls, values: dict) -> dict:
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SHORT.items()}
+    data[sec] = {**({"kind": cls.kind} if hasattr(cls, "kind") else {}), **values}
+    return data
+
+
+def _compiled_outside_tracemalloc(sec, cls) -> None:
+    """Run the short scenario once with the section's kind at its defaults, so that its kernels compile
+    before tracemalloc traces: under it Numba's compiler ran 3 times slower (160 s against 55 s for the
+    flexible plant's loop, measured on a fresh cache), and what it allocates is not the run's."""
+    if (sec, cls) not in _COMPILED:
+        _COMPILED.add((sec, cls))
+        try:
+            simulate(scenario_from_dict(_with_section(sec, cls, {})))
+        except PkmctlError:  # a kind that needs other keys: the test's own run is refused the same way
+            pass
+
+
 @pytest.mark.parametrize("sec, cls, f", NUMERIC, ids=[f"{s}.{c.__name__}.{f.name}" for s, c, f in NUMERIC])
 def test_a_large_value_of_any_key_is_refused_or_runs_in_bounded_memory(sec, cls, f):
     """No key's size may drive an allocation (a grid, a buffer) beyond what the run itself needs."""
@@ -131,8 +153,8 @@ def test_a_large_value_of_any_key_is_refused_or_runs_in_bounded_memory(sec, cls,
     value = _large(f.metadata, f.default)
     if typing.get_type_hints(cls)[f.name] is int:
         value = int(value)
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SHORT.items()}
-    data[sec] = {**({"kind": cls.kind} if hasattr(cls, "kind") else {}), key_of(f): value}
+    _compiled_outside_tracemalloc(sec, cls)
+    data = _with_section(sec, cls, {key_of(f): value})
     tracemalloc.start()
     try:
         simulate(scenario_from_dict(data))
