@@ -12,8 +12,9 @@ other worker. Measured without it: a test's own 2 kHz master ran at a median per
 On a fresh machine every kernel compiles once, and most compile when their module is imported, that
 is while each worker collects: the workers import the modules in the same order, so one compiled
 while the other waited on its lock (:func:`pkmctl.compile_cache.compile_lock`), 2.7 minutes of one
-core measured before the first test. Each worker therefore imports the compiled modules first, from
-its own place in their list (:func:`pytest_configure`), and the two compile different kernels at once.
+core measured before the first test. Each worker therefore imports the compiled modules first, one forwards
+through their list and the other backwards (:func:`warm_order`), and the two compile different kernels
+at once.
 """
 
 from __future__ import annotations
@@ -52,16 +53,33 @@ def compiled_modules(package: Path = PACKAGE) -> list[str]:
     return names
 
 
+def warm_order(modules: list[str], worker: int, workers: int) -> list[str]:
+    """The order worker ``worker`` of ``workers`` imports ``modules`` in: the workers in pairs, each pair
+    from its own share of the list (wrapping round), the first of a pair forwards and the second
+    backwards, so that two workers meet in the middle of what they compile whatever its costs.
+
+    Parameters
+    ----------
+    modules : list of str
+        The compiled modules.
+    worker, workers : int
+        The worker's index (from 0) and the number of workers.
+    """
+    pairs = max(1, -(-workers // 2))
+    start = (worker // 2) * len(modules) // pairs
+    order = modules[start:] + modules[:start]
+    return order[::-1] if worker % 2 else order
+
+
 def pytest_configure(config) -> None:
-    """On an xdist worker, import the compiled modules before collecting, each worker starting at its
-    own share of their list (worker ``i`` of ``n`` at ``i/n`` of it, wrapping round), so that on a
-    fresh machine the workers compile different kernels at once (module docstring)."""
+    """On an xdist worker, import the compiled modules before collecting, in the worker's own order
+    (:func:`warm_order`), so that on a fresh machine the workers compile different kernels at once
+    (module docstring)."""
     worker = getattr(config, "workerinput", None)
     if worker is None:
         return
-    modules = compiled_modules()
-    start = int(worker["workerid"].removeprefix("gw")) * len(modules) // max(1, int(worker["workercount"]))
-    for name in modules[start:] + modules[:start]:
+    index, count = int(worker["workerid"].removeprefix("gw")), int(worker["workercount"])
+    for name in warm_order(compiled_modules(), index, count):
         importlib.import_module(name)
 
 
