@@ -30,7 +30,6 @@ from pkmctl.calibrate.parameters import (
     parse_parameter,
     prior_value,
 )
-from pkmctl.calibrate.uncertainty import Z95
 from pkmctl.errors import PkmctlError
 
 __all__ = ["Calibration", "calibrate", "fit_figures"]
@@ -316,11 +315,12 @@ def _intervals(
     m = len(params)
     std, interval = np.full(m, np.nan), np.full((m, 2), np.nan)
     free = np.flatnonzero(result.free)
+    q95 = result.final.q95()
     for k, i in enumerate(free):
-        p, su = params[i], float(result.final.std[k])
+        p, su, q = params[i], float(result.final.std[k]), float(q95[k])
         std[i] = su * p.scale(value[i])
         u = result.u[i]
-        interval[i] = [p.from_unit(u - Z95 * su), p.from_unit(u + Z95 * su)]
+        interval[i] = [p.from_unit(u - q * su), p.from_unit(u + q * su)]
     return std, interval
 
 

@@ -21,9 +21,10 @@
 4. **Jackknife and the model's noise.** The fit is repeated with each of :data:`JACKKNIFE_BLOCKS`
    blocks of the log left out (:func:`jackknife_std`), and its local stage again with the model's
    encoder noise drawn from ``noise_seeds`` other seeds (:func:`noise_std`). Each standard deviation
-   is the larger of the sandwich's and the jackknife's, combined in quadrature with the model
-   noise's; a parameter whose interval then spans more than half its range is reported not
-   determined (left at its prior in the overlay).
+   combines the log's noise (the larger of the sandwich's and the jackknife's, at least the model
+   noise's) and the model's in quadrature, with Student's quantile for the refits' few degrees of
+   freedom (:func:`pkmctl.calibrate.uncertainty.combined_std`); a parameter whose interval then spans
+   more than half its range is reported not determined (left at its prior in the overlay).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 
 from pkmctl.calibrate.journal import journaled_costs
 from pkmctl.calibrate.model import Model
-from pkmctl.calibrate.uncertainty import SPAN_LIMIT, Z95, Uncertainty, uncertainty
+from pkmctl.calibrate.uncertainty import SPAN_LIMIT, Uncertainty, combined_std, uncertainty
 
 __all__ = ["FitResult", "fit", "start_points"]
 
@@ -470,20 +471,21 @@ def fit(
     noise = noise_std(ev, u, starts, free, max_nfev, noise_seeds, progress=report)
     seconds["model noise"] = time.perf_counter() - t0
     if free.any():
-        unc.std = np.hypot(np.maximum(unc.std, jack), noise)
+        unc.std, unc.quantile = combined_std(unc.std, jack, noise, JACKKNIFE_BLOCKS, noise_seeds)
         unc.jackknife, unc.model_noise = jack, noise
         idx = np.flatnonzero(free)
-        wide = [k for k in range(idx.size) if Z95 * unc.std[k] > SPAN_LIMIT]
+        wide = [k for k in range(idx.size) if unc.quantile[k] * unc.std[k] > SPAN_LIMIT]
         for k in wide:
             i = idx[k]
             reasons[i] = (
-                f"not determined: its 95 % interval spans {min(2 * Z95 * unc.std[k], 9.99):.0%} "
-                "of its search range (block jackknife)"
+                f"not determined: its 95 % interval spans {min(2 * unc.quantile[k] * unc.std[k], 9.99):.0%} "
+                "of its search range (block jackknife and the model's noise)"
             )
             free[i], u[i] = False, u_prior[i]
         if wide:  # the others refitted with those at their priors; their spreads kept
             keep = [k for k in range(idx.size) if k not in wide]
             unc.std, unc.jackknife, unc.model_noise = unc.std[keep], jack[keep], noise[keep]
+            unc.quantile = unc.quantile[keep]
             unc.cov = unc.cov[np.ix_(keep, keep)]
             unc.corr = unc.corr[np.ix_(keep, keep)]
             u = _local(ev, u, free, max_nfev)

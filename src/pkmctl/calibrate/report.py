@@ -34,6 +34,13 @@ def _model_noise_std(cal, i: int) -> float | None:
     return _num(abs(p.from_unit(min(u + noise[k], 1.0)) - p.from_unit(max(u - noise[k], 0.0))) / 2)
 
 
+def _quantile(cal, i: int) -> float | None:
+    """The two-sided 95 % quantile of parameter ``i``'s interval (None: not fitted)."""
+    if not cal.fit.free[i]:
+        return None
+    return _num(cal.fit.final.q95()[int(np.flatnonzero(cal.fit.free).tolist().index(i))])
+
+
 def _unit(p, data) -> str:
     from pkmctl.scenario import unit_of
 
@@ -65,6 +72,7 @@ def to_json(cal: Calibration) -> dict:
                 "std": _num(cal.std[i]),
                 "std_model_noise": _model_noise_std(cal, i),
                 "interval95": [_num(cal.interval[i, 0]), _num(cal.interval[i, 1])],
+                "interval_quantile": _quantile(cal, i),
                 "bounds": [p.low, p.high],
                 "identifiable": bool(cal.identifiable[i]),
                 "reason": cal.reasons[i] or None,

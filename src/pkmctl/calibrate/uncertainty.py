@@ -23,6 +23,10 @@ when
 
 The singular values of ``J`` with its columns scaled to unit norm tell how close the set is to
 rank deficiency (the smallest against the largest).
+
+When a standard deviation is itself estimated from few refits (:func:`combined_std`), its interval
+uses Student's quantile at the Welch–Satterthwaite degrees of freedom (:func:`quantile95`) instead of
+the normal one.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ from pkmctl.identify.hac import hac_covariance, newey_west_lags
 
 __all__ = [
     "CORRELATION_LIMIT",
+    "combined_std",
+    "quantile95",
     "SENSITIVITY_FLOOR",
     "SPAN_LIMIT",
     "Uncertainty",
@@ -79,6 +85,8 @@ class Uncertainty:
         The block jackknife's ``σ_u`` (:func:`pkmctl.calibrate.fit.jackknife_std`).
     model_noise : ndarray, shape (m,), optional
         ``σ_u`` from the model's own noise realisation (:func:`pkmctl.calibrate.fit.noise_std`).
+    quantile : ndarray, shape (m,), optional
+        The two-sided 95 % quantile of each interval (:func:`quantile95`; None: :data:`Z95`).
     """
 
     cov: np.ndarray
@@ -89,6 +97,12 @@ class Uncertainty:
     lags: int
     jackknife: np.ndarray | None = None
     model_noise: np.ndarray | None = None
+    quantile: np.ndarray | None = None
+
+    def q95(self) -> np.ndarray:
+        """Per parameter, the two-sided 95 % quantile its interval uses (:data:`Z95` unless
+        :func:`combined_std` set Student's)."""
+        return np.full(self.std.shape, Z95) if self.quantile is None else self.quantile
 
 
 def correlation_lags(scores: np.ndarray) -> int:
@@ -170,3 +184,62 @@ def uncertainty(
                 "search range"
             )
     return Uncertainty(cov, std, corr, singular, reasons, lags)
+
+
+def quantile95(parts: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    """The two-sided 95 % quantile of a standard deviation summed in quadrature from estimated parts:
+    Student's t at the Welch–Satterthwaite degrees of freedom ``ν = (Σ v_k)² / Σ (v_k² / ν_k)``.
+
+    Parameters
+    ----------
+    parts : list of (ndarray, float)
+        Each part's variance ``v_k`` (per parameter) and its degrees of freedom ``ν_k`` (``inf`` for
+        one known from the model, as the sandwich's).
+    """
+    from scipy.stats import t
+
+    total = sum(v for v, _ in parts)
+    spread = sum(np.zeros_like(total) if math.isinf(dof) else v**2 / dof for v, dof in parts)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = np.where(spread > 0, total**2 / np.where(spread > 0, spread, 1.0), np.inf)
+    return np.where(np.isfinite(nu), t.ppf(0.975, np.where(np.isfinite(nu), nu, 1.0)), Z95)
+
+
+def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, noise: np.ndarray, blocks: int,
+                 seeds: int) -> tuple[np.ndarray, np.ndarray]:
+    """The standard deviation of an estimate from the log's noise and the model's, and its quantile.
+
+    The estimate's error has two independent parts: one from the log's realisation of the encoder
+    noise, one from the model's (:func:`pkmctl.calibrate.fit.noise_std`). The log's part is the
+    larger of the sandwich's and the jackknife's, and at least the model's: the two realisations are
+    of the same noise through the same closed loop, so that either moves the estimate as much as the
+    other (measured on the five unknowns of the tests over 20 log seeds: the delay's and the current
+    loop's estimates scattered 2–14 times the sandwich's and the jackknife's deviations, as much as the
+    model's realisation moved them). The model's part is estimated from ``seeds`` refits and the
+    jackknife's from ``blocks`` blocks, so the quantile is Student's (:func:`quantile95`).
+
+    Parameters
+    ----------
+    sandwich, jackknife, noise : ndarray, shape (m,)
+        ``σ_u`` of the sandwich, of the block jackknife and from the model's noise.
+    blocks : int
+        Blocks of the jackknife (``blocks − 1`` degrees of freedom).
+    seeds : int
+        Other realisations of the model's noise (``seeds`` degrees of freedom; 0: none).
+
+    Returns
+    -------
+    std, quantile : ndarray, shape (m,)
+    """
+    jack_rules = jackknife > sandwich
+    log_part = np.maximum(np.maximum(sandwich, jackknife), noise if seeds else 0.0)
+    log_dof = np.where(jack_rules, max(blocks - 1, 1), np.inf)
+    if seeds:
+        log_dof = np.where(noise >= np.maximum(sandwich, jackknife), seeds, log_dof)
+    std = np.hypot(log_part, noise if seeds else 0.0)
+    q = np.array([
+        quantile95([(np.array([log_part[i] ** 2]), float(log_dof[i])),
+                    *([(np.array([noise[i] ** 2]), float(seeds))] if seeds else [])])[0]
+        for i in range(std.size)
+    ])
+    return std, q
