@@ -9,8 +9,8 @@ with ``S`` the Newey–West sum of the scores' autocovariances (:func:`pkmctl.id
 in closed loop the residuals are coloured (the controller and the observer filter the encoder noise
 into the torque), and the textbook ``σ² (JᵀJ)⁻¹`` would then be too narrow. The lags cover the
 residuals' correlation time (:func:`correlation_lags`). The standard deviation of a parameter is
-``σ_u`` times ``dp/du``; the 95 % interval is ``u ± 1.96 σ_u`` mapped back (asymmetric for a
-logarithmic parameter), clipped to the bounds.
+``σ_u`` times ``dp/du``; the 95 % interval is ``u ± q σ_u`` mapped back (asymmetric for a
+logarithmic parameter), clipped to the bounds, with ``q`` = 1.96 or Student's quantile (below).
 
 Identifiability (reported, never silently "fixed"): a parameter is **not identifiable** from the logs
 when
