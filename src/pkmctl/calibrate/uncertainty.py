@@ -40,12 +40,12 @@ from pkmctl.identify.hac import hac_covariance, newey_west_lags
 
 __all__ = [
     "CORRELATION_LIMIT",
-    "combined_std",
-    "quantile95",
     "SENSITIVITY_FLOOR",
     "SPAN_LIMIT",
     "Uncertainty",
+    "combined_std",
     "correlation_lags",
+    "quantile95",
     "uncertainty",
 ]
 
@@ -192,17 +192,17 @@ def quantile95(parts: list[tuple[np.ndarray, float]]) -> np.ndarray:
 
     Parameters
     ----------
-    parts : list of (ndarray, float)
-        Each part's variance ``v_k`` (per parameter) and its degrees of freedom ``ν_k`` (``inf`` for
+    parts : list of (ndarray, float or ndarray)
+        Each part's variance ``v_k`` and its degrees of freedom ``ν_k``, per parameter (``inf`` for
         one known from the model, as the sandwich's).
     """
     from scipy.stats import t
 
-    total = sum(v for v, _ in parts)
-    spread = sum(np.zeros_like(total) if math.isinf(dof) else v**2 / dof for v, dof in parts)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        nu = np.where(spread > 0, total**2 / np.where(spread > 0, spread, 1.0), np.inf)
-    return np.where(np.isfinite(nu), t.ppf(0.975, np.where(np.isfinite(nu), nu, 1.0)), Z95)
+    total = sum(np.asarray(v, dtype=float) for v, _ in parts)
+    spread = sum(np.asarray(v, dtype=float) ** 2 / np.asarray(dof, dtype=float) for v, dof in parts)
+    finite = spread > 0
+    nu = np.where(finite, total**2 / np.where(finite, spread, 1.0), 1.0)
+    return np.where(finite, t.ppf(0.975, nu), Z95)
 
 
 def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, noise: np.ndarray, blocks: int,
@@ -237,9 +237,4 @@ def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, noise: np.ndarray,
     if seeds:
         log_dof = np.where(noise >= np.maximum(sandwich, jackknife), seeds, log_dof)
     std = np.hypot(log_part, noise if seeds else 0.0)
-    q = np.array([
-        quantile95([(np.array([log_part[i] ** 2]), float(log_dof[i])),
-                    *([(np.array([noise[i] ** 2]), float(seeds))] if seeds else [])])[0]
-        for i in range(std.size)
-    ])
-    return std, q
+    return std, quantile95([(log_part**2, log_dof), *([(noise**2, seeds)] if seeds else [])])
