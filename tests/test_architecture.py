@@ -14,9 +14,10 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "pkmctl"
 
 LAYERS = [
-    ("base: errors, schema, ranges, compilation, the clock, LTI systems, files, signals, columns, contexts",
-     ("errors", "compile_cache", "compiler", "kernels", "schema", "ranges", "signals", "output", "plotting",
-      "clock", "lti", "columns", "context")),
+    ("base: errors, schema, ranges, compilation, the kernels' bundles, the clock, LTI systems, files, "
+     "signals, columns, contexts",
+     ("errors", "compile_cache", "compiler", "kernels", "bundles", "schema", "ranges", "signals", "output",
+      "plotting", "clock", "lti", "columns", "context")),
     ("robots: geometry, kinematics, dynamics, mechanism", ("robots.*",)),
     ("trajectories", ("trajectory.*",)),
     ("plants: the simulated robot", ("plant.*",)),

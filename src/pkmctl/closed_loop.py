@@ -15,14 +15,10 @@ from numba import njit, prange, types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 from numba.experimental import structref
 
+from pkmctl.bundles import LOOP, LOOPS, run_of
 from pkmctl.compiler import kernel
 from pkmctl.kernels import (
-    CONTROLLER_STEP,
-    OBSERVER_STEP,
-    PLANT_CHECK,
     PLANT_DERIV,
-    PLANT_SENSE,
-    VIBRATION_STEP,
 )
 from pkmctl.period import control_period_aux
 from pkmctl.plant.auxiliary import AuxPacked, read_aux
@@ -62,15 +58,20 @@ _M = types.float64[:, ::1]
 _I = types.int64
 
 
-LOOP_SIGNATURE = types.UniTuple(types.int64, 3)(
-    types.FunctionType(PLANT_DERIV), types.FunctionType(PLANT_SENSE),
-    types.FunctionType(PLANT_CHECK), _V, _V, _V,
-    types.FunctionType(OBSERVER_STEP), _V, _V, _V,
-    types.FunctionType(CONTROLLER_STEP), _V, _V, _V, _V,
-    _M, types.float64, _I, _V, _I, _V, _I, types.float64,
-    _M, _M, _M, _M, _M, _M, _V,
-    types.FunctionType(VIBRATION_STEP), _V, _V, _V, _M, _M, _M,
-)
+LOOP_SIGNATURE = types.UniTuple(types.int64, 3)(LOOP)
+"""``closed_loop(loop) -> (status, k, code)``."""
+
+
+@njit(inline="always")
+def _plant(plant):
+    """A :class:`~pkmctl.bundles.Plant`'s fields, once."""
+    return plant.deriv, plant.sense, plant.check, plant.params, plant.state
+
+
+@njit(inline="always")
+def _role(role):
+    """A :class:`~pkmctl.bundles.Role`'s fields, once."""
+    return role.step, role.params, role.state
 
 
 @kernel
@@ -107,13 +108,7 @@ def rk4_step(deriv, pp, x, tau, h, k1, k2, k3, k4, tmp):
         x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@kernel(LOOP_SIGNATURE)
-def closed_loop(deriv, sense, check, pp, x0, rp,
-                obs_step, op, ostate, vhat0,
-                ctrl_step, cp, cstate, sp, sst,
-                ref, Ts, substeps, tau_max, delay, enc, oracle, compute_delay,
-                log_x, log_qm, log_vhat, log_tau, log_ostate, log_cstate, log_mode,
-                vib_step, vp, vstate, aux, log_aux, log_vstate, log_X):
+def closed_loop(loop):
     """Run ``ref.shape[0]`` sampling periods; returns ``(status, k, code)``.
 
     ``status`` is :data:`OK`, :data:`NON_FINITE`, :data:`INVALID_CONFIGURATION` (then ``code`` is
@@ -128,66 +123,26 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
 
     Parameters
     ----------
-    deriv, sense, check : PLANT_DERIV, PLANT_SENSE, PLANT_CHECK
-        The plant's derivative, its sensed vector and its validity check (:mod:`pkmctl.kernels`).
-    pp : ndarray
-        The plant's parameters (the truth, payload included).
-    x0 : ndarray, shape (nx,)
-        The plant's initial state, ``[q (rad), q̇ (rad/s), ...]``; not modified.
-    rp : ndarray
-        The packed nominal robot (what the observer, controller and supervisor believe).
-    obs_step : OBSERVER_STEP
-        The velocity observer's step.
-    op, ostate : ndarray
-        The observer's parameters and state (advanced in place).
-    vhat0 : ndarray, shape (n,)
-        The observer's estimate at k = 0, rad/s.
-    ctrl_step : CONTROLLER_STEP
-        The controller's step.
-    cp, cstate : ndarray
-        The controller's parameters and state (advanced in place).
-    sp, sst : ndarray
-        The supervisor's parameters and state (``sst[0]`` its mode; advanced in place).
-    ref : ndarray, shape (N, 3n + 3m)
-        The reference rows (:data:`pkmctl.kernels.REFERENCE_ROW`), one per period; N sets the run's length.
-    Ts : float
-        Sampling period, s.
-    substeps : int
-        RK4 steps per period.
-    tau_max : ndarray, shape (n,)
-        Actuator torque limit per joint, N·m.
-    delay : int
-        Periods between a saturated torque and its application (``plant.delay_samples``).
-    enc : ndarray
-        The encoder's parameters (:class:`pkmctl.plant.sensors.EncoderPacked`), angles in joint rad.
-    oracle : int
-        1: the velocity estimate is the plant's true joint rate (the observer is not stepped).
-    compute_delay : float
-        Fraction of the period during which the previous input still acts (0: none).
-    log_x : ndarray, shape (N, nx)
-        Out: the plant state at ``t_k``.
-    log_qm, log_vhat : ndarray, shape (N, n)
-        Out: the measured joint angles, rad, and the velocity estimate, rad/s.
-    log_tau : ndarray, shape (N, 2n)
-        Out: the commanded torque then the applied torque, N·m.
-    log_ostate, log_cstate : ndarray, shape (N, logged)
-        Out: the logged part of the observer's and the controller's state.
-    log_mode : ndarray, shape (N,)
-        Out: the supervisor's mode.
-    vib_step : VIBRATION_STEP
-        The vibration-control stage's step (run only when ``aux`` enables the stage).
-    vp, vstate : ndarray
-        The vibration stage's parameters and state (advanced in place).
-    aux : ndarray
-        The auxiliary channels (:class:`pkmctl.plant.auxiliary.AuxPacked`); its noise generator
-        advances in place.
-    log_aux : ndarray, shape (N, p + a)
-        Out: the auxiliary commands then the auxiliary measurements.
-    log_vstate : ndarray, shape (N, logged)
-        Out: the logged part of the vibration stage's state.
-    log_X : ndarray, shape (N, m)
-        Out: the supervisor's measured task position ``DGM(q_m)`` (m, rad for orientations).
+    loop : Loop
+        The run (:func:`pkmctl.bundles.new_loop`): the plant, the observer, the controller, the
+        vibration-control stage and the supervisor (each its step, parameters and state), the logs, the
+        nominal robot, the reference rows (``N`` of them set the run's length), the initial estimate, the
+        torque limits, the encoder, the auxiliary channels and the settings. Its components' states are
+        advanced in place; the plant's initial state is not modified. Its fields are read once, before
+        the first period: a field read costs a reference count, which a period must not pay.
     """
+    deriv, sense, check, pp, x0 = _plant(loop.plant)
+    obs_step, op, ostate = _role(loop.observer)
+    ctrl_step, cp, cstate = _role(loop.controller)
+    vib_step, vp, vstate = _role(loop.vibration)
+    sp, sst = loop.supervisor.params, loop.supervisor.state
+    logs, more = loop.logs, loop.loop_logs
+    log_qm, log_vhat, log_tau, log_mode = logs.q_m, logs.qdot_hat, logs.tau_all, logs.supervisor_mode
+    log_ostate, log_cstate = logs.observer_state, logs.controller_state
+    log_x, log_aux, log_vstate, log_X = more.x, more.aux, more.vibration_state, more.X_measured
+    rp, ref, vhat0, tau_max = loop.robot, loop.reference, loop.vhat0, loop.tau_max
+    enc, aux, Ts, substeps = loop.encoder, loop.aux, loop.Ts, loop.substeps
+    delay, oracle, compute_delay = loop.delay, loop.oracle, loop.compute_delay
     n = vhat0.shape[0]
     nx = x0.shape[0]
     m = (ref.shape[1] - 3 * n) // 3
@@ -273,35 +228,24 @@ def closed_loop(deriv, sense, check, pp, x0, rp,
     return OK, steps, 0
 
 
-_T = types.float64[:, :, ::1]
+with warnings.catch_warnings():  # Numba calls reading a step out of a bundle "experimental": said once, here
+    warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)
+    closed_loop = kernel(LOOP_SIGNATURE)(closed_loop)
 
 
-BATCH_SIGNATURE = types.void(
-    types.FunctionType(PLANT_DERIV), types.FunctionType(PLANT_SENSE),
-    types.FunctionType(PLANT_CHECK), _M, _M, _M,
-    types.FunctionType(OBSERVER_STEP), _M, _M, _M,
-    types.FunctionType(CONTROLLER_STEP), _M, _M, _M, _M,
-    _T, types.float64, _I, _M, _I, _M, _I, types.float64,
-    _T, _T, _T, _T, _T, _T, _M,
-    types.FunctionType(VIBRATION_STEP), _M, _M, _M, _T, _T, _T, types.int64[:, ::1],
-)
+BATCH_SIGNATURE = types.void(LOOPS, types.int64[:, ::1])
+"""``closed_loop_batch()(loops, status)``."""
 
 
-def _closed_loop_batch(deriv, sense, check, PP, X0, RP, obs_step, OP, OS, VHAT0, ctrl_step, CP, CS, SP, SST,
-                       REFS, Ts, substeps, TAU_MAX, delay, ENC, oracle, compute_delay,
-                       LX, LQM, LV, LTAU, LOS, LCS, LMODE, vib_step, VP, VS, AUX, LAUX, LVS, LXM, STATUS):
+def _closed_loop_batch(loops, STATUS):
     """:func:`closed_loop` for a batch of runs that share their components' kinds and shapes.
 
-    Every argument that differs between runs has the run along its first axis; runs are spread
-    over Numba's threads (``prange``), so one call costs one dispatch however many runs it holds.
-    ``STATUS[r] = (status, k, code)`` of run ``r``.
+    ``loops`` is a :data:`~pkmctl.bundles.LOOPS`: every array that differs between runs has the run
+    along its first axis; runs are spread over Numba's threads (``prange``), so one call costs one
+    dispatch however many runs it holds. ``STATUS[r] = (status, k, code)`` of run ``r``.
     """
-    for r in prange(PP.shape[0]):
-        st, k, code = closed_loop(deriv, sense, check, PP[r], X0[r], RP[r], obs_step, OP[r], OS[r], VHAT0[r],
-                                  ctrl_step, CP[r], CS[r], SP[r], SST[r], REFS[r], Ts, substeps, TAU_MAX[r],
-                                  delay, ENC[r], oracle, compute_delay, LX[r], LQM[r], LV[r], LTAU[r],
-                                  LOS[r], LCS[r], LMODE[r], vib_step, VP[r], VS[r], AUX[r], LAUX[r], LVS[r],
-                                  LXM[r])
+    for r in prange(STATUS.shape[0]):
+        st, k, code = closed_loop(run_of(loops, r))
         STATUS[r, 0], STATUS[r, 1], STATUS[r, 2] = st, k, code
 
 

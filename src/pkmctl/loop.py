@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pkmctl.bundles import new_loop
 from pkmctl.closed_loop import (
     BATCH_SIGNATURE,
     BOUND_DERIV,
@@ -58,7 +59,7 @@ __all__ = [
     "LOOP_SIGNATURE", "LoopModel", "NON_FINITE", "OK", "PreparedRun", "STOPPED", "SimulatedPart",
     "bind_deriv", "built", "check_delay", "check_memory", "closed_loop", "closed_loop_batch", "command_delay",
     "divergence",
-    "encoder_of", "estimate_memory", "integrate_held", "integrate_period", "loop_arguments", "model_robot",
+    "encoder_of", "estimate_memory", "integrate_held", "integrate_period", "loop_bundle", "model_robot",
     "nominal_robot", "prepare", "prepare_model", "reference_of", "rk4_step", "run_batch", "run_compiled",
     "simulate", "simulated_part", "step_plant"
 ]
@@ -240,30 +241,35 @@ class PreparedRun:
                 "vibration_state": np.zeros((*lead, N, self.vibration.logged)),
                 "X_measured": np.zeros((*lead, N, len(self.robot.axes)))}
 
-    def kernels(self) -> tuple:
-        """The compiled kernels, in the loop's order (they are the same for a whole batch)."""
+    def kernels(self) -> dict:
+        """The compiled steps, by :func:`~pkmctl.bundles.new_loop`'s names (the same for a whole batch)."""
         plant = self.plant
-        return (plant.deriv, plant.sense, plant.check, self.observer.step, self.controller.step,
-                self.vibration.step)
+        return {"deriv": plant.deriv, "sense": plant.sense, "check": plant.check,
+                "observer_step": self.observer.step, "controller_step": self.controller.step,
+                "vibration_step": self.vibration.step}
 
-    def arrays(self) -> tuple:
-        """The per-run arrays, in the loop's order (stacked along a batch axis by :func:`run_batch`)."""
+    def arrays(self) -> dict:
+        """The per-run arrays, by :func:`~pkmctl.bundles.new_loop`'s names (stacked along a batch axis by
+        :func:`run_batch`); the states are copies, which the loop advances."""
         sp, sst = self.supervisor
-        return (self.plant.params, self.plant.state0, self.robot.packed(), self.observer.params,
-                self.observer.state0.copy(), self.vhat0, self.controller.params,
-                self.controller.state0.copy(), sp, sst.copy(), self.reference.rows(), self.tau_max,
-                self.encoder, self.vibration.params, self.vibration.state0.copy(), self.aux.copy())
+        return {"plant_params": self.plant.params, "x0": self.plant.state0, "robot": self.robot.packed(),
+                "observer_params": self.observer.params, "observer_state": self.observer.state0.copy(),
+                "vhat0": self.vhat0, "controller_params": self.controller.params,
+                "controller_state": self.controller.state0.copy(), "supervisor_params": sp,
+                "supervisor_state": sst.copy(), "reference": self.reference.rows(), "tau_max": self.tau_max,
+                "encoder": self.encoder, "vibration_params": self.vibration.params,
+                "vibration_state": self.vibration.state0.copy(), "aux": self.aux.copy()}
 
-    def settings(self) -> tuple:
-        """The scalar settings, in the loop's order (shared by a batch)."""
+    def settings(self) -> dict:
+        """The scalar settings, by :func:`~pkmctl.bundles.new_loop`'s names (shared by a batch)."""
         sc = self.scenario
-        return (sc.simulation.Ts, sc.plant.substeps, sc.plant.delay_samples, int(sc.observer.oracle),
-                sc.plant.compute_delay)
+        return {"Ts": sc.simulation.Ts, "substeps": sc.plant.substeps, "delay": sc.plant.delay_samples,
+                "oracle": int(sc.observer.oracle), "compute_delay": sc.plant.compute_delay}
 
     def batch_key(self) -> tuple:
         """Runs with equal keys can share one compiled batch call."""
-        return (tuple(id(k) for k in self.kernels()), self.settings(),
-                tuple(a.shape for a in self.arrays()))
+        return (tuple(id(k) for k in self.kernels().values()), tuple(self.settings().values()),
+                tuple(a.shape for a in self.arrays().values()))
 
     def run(self) -> dict[str, np.ndarray]:
         """:func:`run_compiled` on this run: its raw logs (what a component that builds a prepared run,
@@ -271,29 +277,22 @@ class PreparedRun:
         return run_compiled(self)
 
 
-def loop_arguments(kernels: tuple, arrays: tuple, settings: tuple, logs: dict) -> tuple:
-    """The arguments of :func:`closed_loop` (or, with stacked arrays, of the kernel
-    :func:`closed_loop_batch` returns).
+def loop_bundle(kernels: dict, arrays: dict, settings: dict, logs: dict):
+    """The :class:`~pkmctl.bundles.Loop` that :func:`closed_loop` runs (or, with stacked arrays and
+    logs, the batch that :func:`closed_loop_batch`'s kernel runs).
 
     Parameters
     ----------
-    kernels : tuple
+    kernels : dict
         :meth:`PreparedRun.kernels`.
-    arrays : tuple
+    arrays : dict of str to ndarray
         :meth:`PreparedRun.arrays` (or each stacked along a batch axis).
-    settings : tuple
+    settings : dict
         :meth:`PreparedRun.settings`.
     logs : dict of str to ndarray
         :meth:`PreparedRun.logs`, filled in place by the loop.
     """
-    deriv, sense, check, obs_step, ctrl_step, vib_step = kernels
-    pp, x0, rp, op, ostate, vhat0, cp, cstate, sp, sst, rows, tau_max, enc, vp, vstate, aux = arrays
-    Ts, substeps, delay, oracle, compute_delay = settings
-    return (deriv, sense, check, pp, x0, rp, obs_step, op, ostate, vhat0, ctrl_step, cp, cstate, sp, sst,
-            rows, Ts, substeps, tau_max, delay, enc, oracle, compute_delay,
-            logs["x"], logs["q_m"], logs["qdot_hat"], logs["tau_all"], logs["observer_state"],
-            logs["controller_state"], logs["supervisor_mode"],
-            vib_step, vp, vstate, aux, logs["aux"], logs["vibration_state"], logs["X_measured"])
+    return new_loop(**kernels, **arrays, **settings, **{f"log_{name}": log for name, log in logs.items()})
 
 
 def check_delay(scenario) -> None:
@@ -564,10 +563,10 @@ def run_compiled(prepared: PreparedRun) -> dict[str, np.ndarray]:
     """
     logs = prepared.logs()
     arrays = prepared.arrays()
-    status, k, code = closed_loop(*loop_arguments(prepared.kernels(), arrays, prepared.settings(), logs))
+    status, k, code = closed_loop(loop_bundle(prepared.kernels(), arrays, prepared.settings(), logs))
     if status not in (OK, STOPPED):
         raise divergence(prepared, logs, status, k, code)
-    logs["supervisor_state"] = arrays[9]
+    logs["supervisor_state"] = arrays["supervisor_state"]
     logs["periods"] = k
     return logs
 
@@ -655,13 +654,14 @@ def run_batch(scenarios: list) -> list:
 def _run_group(group: list[PreparedRun]) -> tuple[list[dict], np.ndarray]:
     first = group[0]
     per_run = [p.arrays() for p in group]
-    arrays = tuple(np.ascontiguousarray(np.stack(col), dtype=float) for col in zip(*per_run, strict=True))
+    arrays = {name: np.ascontiguousarray(np.stack([a[name] for a in per_run]), dtype=float)
+              for name in per_run[0]}
     logs = first.logs(len(group))
     status = np.zeros((len(group), 3), dtype=np.int64)
-    closed_loop_batch()(*loop_arguments(first.kernels(), arrays, first.settings(), logs), status)
+    closed_loop_batch()(loop_bundle(first.kernels(), arrays, first.settings(), logs), status)
     per_run = [{name: arr[r] for name, arr in logs.items()} for r in range(len(group))]
     for r, run_logs in enumerate(per_run):
-        run_logs["supervisor_state"], run_logs["periods"] = arrays[9][r], int(status[r, 1])
+        run_logs["supervisor_state"], run_logs["periods"] = arrays["supervisor_state"][r], int(status[r, 1])
     return per_run, status
 
 

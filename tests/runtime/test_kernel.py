@@ -3,9 +3,10 @@ the observer alone; a fresh sample after a gap of robot periods steps the observ
 
 import numpy as np
 
+from pkmctl.bundles import new_period
 from pkmctl.context import BuildContext
 from pkmctl.loop import prepare
-from pkmctl.runtime.kernel import bind, rt_period
+from pkmctl.runtime.kernel import rt_period
 from pkmctl.scenario import load_scenario
 from pkmctl.telemetry.ring import off as ring_off
 
@@ -15,8 +16,8 @@ K = 100
 
 def _state(sc, prepared):
     n, Ts = prepared.n, sc.simulation.Ts
-    return {"steps": bind(prepared.observer, prepared.controller), "ostate": prepared.observer.state0.copy(),
-            "vhat": prepared.vhat0.copy(), "cstate": prepared.controller.state0.copy(),
+    return {"ostate": prepared.observer.state0.copy(), "vhat": prepared.vhat0.copy(),
+            "cstate": prepared.controller.state0.copy(),
             "supervisor": sc.safety.build(BuildContext(prepared.robot, Ts, reference=prepared.reference,
                                                        act=True)),
             "qm": np.zeros(n), "tau_prev": np.zeros(n), "link": np.zeros(2 + 2 * n)}
@@ -24,21 +25,30 @@ def _state(sc, prepared):
 
 def _logs(prepared, rows):
     n, obs, ctrl = prepared.n, prepared.observer.logged, prepared.controller.logged
-    return (np.zeros((rows, n)), np.zeros((rows, n)), np.zeros((rows, 2 * n)), np.zeros((rows, obs)),
-            np.zeros((rows, ctrl)), np.zeros(rows))
+    return {"q_m": np.zeros((rows, n)), "qdot_hat": np.zeros((rows, n)), "tau_all": np.zeros((rows, 2 * n)),
+            "observer_state": np.zeros((rows, obs)), "controller_state": np.zeros((rows, ctrl)),
+            "supervisor_mode": np.zeros(rows)}
+
+
+def _bundle(prepared, state, logs):
+    """The period's bundle on ``state``'s and ``logs``' own arrays (so a test reads and sets them)."""
+    n, obs, ctrl = prepared.n, prepared.observer, prepared.controller
+    sp, sst = state["supervisor"]
+    return new_period(
+        observer_step=obs.step, observer_params=obs.params, observer_state=state["ostate"],
+        controller_step=ctrl.step, controller_params=ctrl.params, controller_state=state["cstate"],
+        supervisor_params=sp, supervisor_state=sst, **{f"log_{name}": log for name, log in logs.items()},
+        reference=prepared.reference.rows(), robot=prepared.robot.packed(), vhat=state["vhat"],
+        joint_per_count=np.full(n, prepared.delta), direction=np.ones(n), offset=np.zeros(n, dtype=np.int64),
+        Ts=prepared.scenario.simulation.Ts, qm=state["qm"], X=np.zeros(len(prepared.robot.axes)),
+        tau_prev=state["tau_prev"], tau_cmd=np.zeros(n), tau_out=np.zeros(n), link=state["link"],
+        facts=np.zeros(4))
 
 
 def _period(prepared, k, counter, counts, fresh, state, logs, row=None):
     """One period of the runtime's kernel on ``counts``; the joint angles and estimate after it."""
-    n = prepared.n
-    obs, ctrl = prepared.observer, prepared.controller
-    sp, sst = state["supervisor"]
-    drives = (np.full(n, prepared.delta), np.ones(n), np.zeros(n, dtype=np.int64))
-    work = (np.zeros(len(prepared.robot.axes)), state["qm"], state["tau_prev"], np.zeros(n), np.zeros(n))
-    rt_period(k, k if row is None else row, counter, counts, *drives, prepared.scenario.simulation.Ts, fresh,
-              False, False, prepared.reference.rows(), state["steps"], prepared.robot.packed(), obs.params,
-              state["ostate"], state["vhat"], ctrl.params, state["cstate"], sp, sst, *work, state["link"],
-              *logs, np.zeros(4), ring_off())
+    period = state.setdefault(("period", id(logs)), _bundle(prepared, state, logs))
+    rt_period(k, k if row is None else row, counter, counts, fresh, False, False, period, ring_off())
     return state["qm"].copy(), state["vhat"].copy()
 
 
@@ -59,7 +69,7 @@ def test_a_stale_period_extrapolates_the_joint_angles_along_the_estimate():
     qm, vhat = _period(prepared, K, K - 1, counts, False, state, logs)  # the same sample again: stale
     Ts = sc.simulation.Ts
     assert np.array_equal(qm, before + v_before * Ts), "the measurement goes on along the estimate"
-    assert np.array_equal(logs[0][K], qm)  # and logged so
+    assert np.array_equal(logs["q_m"][K], qm)  # and logged so
     assert np.array_equal(state["ostate"], observer) and np.array_equal(vhat, v_before), "the observer waits"
 
 

@@ -26,9 +26,11 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
+from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from pkmctl.compiler import kernel
 from pkmctl.loop import integrate_held, prepare, run_compiled, simulate
@@ -313,11 +315,15 @@ def _loop_times(prepared, repeats: int) -> list[float]:
 
 
 @kernel
-def _periods(k0, steps, qm_log, rows, rp, op, ostate, vhat, cp, cstate, sp, sst, X, tau_prev, tau_cmd,
-             tau_out):
+def _periods(k0, period, qm_log):
+    """The control periods of a :class:`~pkmctl.bundles.Period` on the rows of ``qm_log`` from ``k0``."""
+    o, c, s = period.observer, period.controller, period.supervisor
+    obs_step, op, ostate, ctrl_step, cp, cstate = o.step, o.params, o.state, c.step, c.params, c.state
+    rows, rp, vhat, X, tau_prev, tau_cmd, tau_out = (period.reference, period.robot, period.vhat, period.X,
+                                                    period.tau_prev, period.tau_cmd, period.tau_out)
     for k in range(k0, qm_log.shape[0]):
-        control_period(k, k, k > 0, qm_log[k], True, False, False, rows[k], tau_prev, rp, steps.observer, op,
-                       ostate, vhat, steps.controller, cp, cstate, tau_cmd, sp, sst, X, tau_out)
+        control_period(k, k, k > 0, qm_log[k], True, False, False, rows[k], tau_prev, rp, obs_step, op,
+                       ostate, vhat, ctrl_step, cp, cstate, tau_cmd, s.params, s.state, X, tau_out)
         for i in range(tau_prev.shape[0]):
             tau_prev[i] = tau_out[i]
     return tau_out[0]
@@ -351,19 +357,22 @@ def period_compute(repeats: int = 15, name: str = "table4_dm") -> dict:
     rows = prepared.reference.rows()
     ctx = BuildContext(prepared.robot, scenario.simulation.Ts, reference=prepared.reference, act=True)
     sp, sst0 = scenario.safety.build(ctx)
-    steps = bind(prepared.observer, prepared.controller)
-    n = prepared.n
+    n, m = prepared.n, len(prepared.robot.axes)
+    drives = (np.full(n, prepared.delta), np.ones(n), np.zeros(n, dtype=np.int64))
+    logs = {name: log[:2] for name, log in prepared.logs().items()}  # the bundle's; the bench writes none
 
     def once():
-        args = (steps, qm, rows, prepared.robot.packed(), prepared.observer.params,
-                prepared.observer.state0.copy(), prepared.vhat0.copy(), prepared.controller.params,
-                prepared.controller.state0.copy(), sp, sst0.copy(), np.zeros((rows.shape[1] - 3 * n) // 3),
-                np.zeros(n), np.zeros(n), np.zeros(n))
+        work = {"qm": np.zeros(n), "X": np.zeros(m), "tau_prev": np.zeros(n), "tau_cmd": np.zeros(n),
+                "tau_out": np.zeros(n), "link": np.zeros(2 + 2 * n), "facts": np.zeros(4)}
+        period = bind(prepared.observer, prepared.controller, (sp, sst0.copy()), prepared.vhat0.copy(), rows,
+                      prepared.robot.packed(), drives, scenario.simulation.Ts, work, logs)
         t0 = time.perf_counter()
-        _periods(0, *args)
+        _periods(0, period, qm)
         return time.perf_counter() - t0
 
-    once()
+    with warnings.catch_warnings():  # Numba calls reading a step out of a bundle "experimental"
+        warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)
+        once()
     times = [once() for _ in range(repeats)]
     return {"per_period_ns_median": 1e9 * float(np.median(times)) / qm.shape[0], "periods": qm.shape[0],
             "what": "observer + controller + supervisor (acting), compiled, Table 4 DM + HGO"}

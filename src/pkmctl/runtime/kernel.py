@@ -6,115 +6,75 @@ along the velocity estimate instead), runs :func:`pkmctl.period.control_period` 
 simulation runs — and writes the period's signals into preallocated logs at row ``k``. Python paces
 the periods and moves the bytes; everything between the read and the write is this call.
 
-A phase's observer and controller are bound once into a :class:`Steps` structure of first-class
-function values (:func:`bind`): passing Numba functions from Python on every call would cost tens of
-microseconds of typing per period, and specialising the period on them would recompile it in every
-process; bound, the call costs about 1.5 µs and everything stays in the on-disk cache.
+A phase's components, logs and working arrays are bound once into a :class:`~pkmctl.bundles.Period`
+(:func:`pkmctl.bundles.new_period`), whose steps are first-class function values: passing Numba
+functions from Python on every call would cost tens of microseconds of typing per period, and
+specialising the period on them would recompile it in every process; bound, the call takes nine
+arguments and everything stays in the on-disk cache.
 """
 
 from __future__ import annotations
 
-from numba import njit, types
-from numba.experimental import structref
+import warnings
 
+import numpy as np
+from numba import njit, types
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+from pkmctl.bundles import PERIOD, Period, new_period
 from pkmctl.compiler import kernel
-from pkmctl.kernels import CONTROLLER_STEP, OBSERVER_STEP
 from pkmctl.period import control_period, joint_angles
 from pkmctl.telemetry import ring as _ring
 
-__all__ = [
-    "MAX_CATCH_UP", "RECORD_FIXED", "STEPS", "Steps", "StepsType", "bind", "record_signals", "rt_period",
-    "stream_record"
-]
+__all__ = ["MAX_CATCH_UP", "RECORD_FIXED", "bind", "record_signals", "rt_period", "stream_record"]
 
 
-@structref.register
-class StepsType(types.StructRef):
-    """Numba type of :class:`Steps`."""
-
-    def preprocess_fields(self, fields):
-        """The fields with literal types widened (Numba's hook), so one type serves every binding.
-
-        Parameters
-        ----------
-        fields : sequence of (str, numba type)
-            The structure's field names and types as Numba gives them.
-        """
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class Steps(structref.StructRefProxy):
-    """An observer's and a controller's compiled steps, bound once for a phase (see :func:`bind`)."""
-
-
-structref.define_proxy(Steps, StepsType, ["observer", "controller"])
-STEPS = StepsType(
-    [("observer", types.FunctionType(OBSERVER_STEP)), ("controller", types.FunctionType(CONTROLLER_STEP))]
-)
-
-
-@kernel(STEPS(types.FunctionType(OBSERVER_STEP), types.FunctionType(CONTROLLER_STEP)))
-def _bind(observer, controller):
-    steps = structref.new(STEPS)
-    steps.observer = observer
-    steps.controller = controller
-    return steps
-
-
-def bind(observer, controller) -> Steps:
-    """The :class:`Steps` of two compiled components (``OBSERVER_STEP`` and ``CONTROLLER_STEP``).
+def bind(observer, controller, supervisor: tuple, vhat, rows, robot, drives: tuple, Ts: float, work: dict,
+         logs: dict) -> Period:
+    """A phase's :class:`~pkmctl.bundles.Period`, made once for the phase: what :func:`rt_period` runs.
 
     Parameters
     ----------
     observer, controller
-        The phase's compiled observer and controller; their ``step`` attributes (compiled functions
-        of the signatures ``OBSERVER_STEP`` and ``CONTROLLER_STEP``) are bound.
+        The phase's compiled components (their ``step``, ``params``, ``state0`` and ``logged``); each
+        period advances a copy of their initial state.
+    supervisor : tuple of ndarray
+        The phase's supervisor parameters and the session's supervisor state (shared by its phases).
+    vhat : ndarray, shape (n,)
+        The velocity estimate to start from, rad/s (advanced in place).
+    rows : ndarray, shape (N, 3n + 3m)
+        The phase's reference rows.
+    robot : ndarray
+        The packed nominal robot.
+    drives : tuple of ndarray
+        Per drive: joint angle of one count (rad), ±1, counts at zero (int64).
+    Ts : float
+        The period, s.
+    work : dict of str to ndarray
+        The session's working arrays ``qm``, ``X``, ``tau_prev``, ``tau_cmd``, ``tau_out``, ``link`` and
+        ``facts`` (:func:`rt_period`).
+    logs : dict of str to ndarray
+        The session's logs (``q_m``, ``qdot_hat``, ``tau_all``, ``observer_state``, ``controller_state``,
+        ``supervisor_mode``); the phase fills the columns of the state logs its components log.
     """
-    return _bind(observer.step, controller.step)
+    jpc, direction, offset = drives
+    return new_period(
+        observer_step=observer.step, observer_params=observer.params, observer_state=observer.state0.copy(),
+        controller_step=controller.step, controller_params=controller.params,
+        controller_state=controller.state0.copy(), supervisor_params=supervisor[0],
+        supervisor_state=supervisor[1],
+        log_q_m=logs["q_m"], log_qdot_hat=logs["qdot_hat"], log_tau_all=logs["tau_all"],
+        log_observer_state=logs["observer_state"][:, :observer.logged],
+        log_controller_state=logs["controller_state"][:, :controller.logged],
+        log_supervisor_mode=logs["supervisor_mode"], reference=np.ascontiguousarray(rows), robot=robot,
+        vhat=vhat, joint_per_count=jpc, direction=direction, offset=offset, Ts=Ts, **work)
 
 
 MAX_CATCH_UP = 4000
 """Most observer steps a period runs to catch up with the robot's counter (2 s at 2 kHz)."""
 
 
-@kernel
-def rt_period(
-    k,
-    row,
-    counter,
-    counts,
-    jpc,
-    direction,
-    offset,
-    Ts,
-    fresh,
-    late,
-    operator,
-    rows,
-    steps,
-    rp,
-    op,
-    ostate,
-    vhat,
-    cp,
-    cstate,
-    sp,
-    sst,
-    X,
-    qm,
-    tau_prev,
-    tau_cmd,
-    tau_out,
-    link,
-    log_qm,
-    log_vhat,
-    log_tau,
-    log_ostate,
-    log_cstate,
-    log_mode,
-    facts,
-    ring,
-):
+def rt_period(k, row, counter, counts, fresh, late, operator, period, ring):
     """One period on the robot; returns the supervisor's mode after it.
 
     Parameters
@@ -127,10 +87,6 @@ def rt_period(
         The robot's counter of the sample read (one increment per robot period).
     counts : ndarray of int64, shape (n,)
         The encoder counts read this period.
-    jpc, direction, offset : ndarray
-        Per drive: joint angle of one count (rad), ±1, counts at zero.
-    Ts : float
-        The period, s.
     fresh, late, operator : bool
         A fresh sample; a missed deadline; an operator stop request. Without a fresh sample the
         controller and the supervisor see the measurement extrapolated along the estimate,
@@ -139,79 +95,56 @@ def rt_period(
         the previous one (the robot's counter says so), the observer is stepped ``g`` times — on the
         samples interpolated between the two, under the torque sent last — so that a gap of many
         periods never looks like one (at most :data:`MAX_CATCH_UP` steps).
-    rows : ndarray, shape (N, 3n + 3m)
-        The phase's reference rows.
-    steps : Steps
-        The phase's observer and controller.
-    rp, op, ostate, vhat, cp, cstate, sp, sst
-        As in :func:`pkmctl.period.control_period`.
-    X, qm, tau_prev, tau_cmd, tau_out : ndarray
-        Working arrays: task position, joint angles, the torque sent last period (updated to this
-        period's), the controller's command, the torque to send.
-    link : ndarray, shape (2 + 2n,)
-        The link's memory, kept across the session's phases: the counter of the last fresh sample,
-        whether there was one (1.0), its joint angles (n) and working memory (n).
-    log_qm, log_vhat, log_tau, log_ostate, log_cstate, log_mode : ndarray
-        The session's logs (``log_tau``: command then sent torque). ``log_ostate`` and ``log_cstate``
-        get as many of the states as they have columns: give them the phase's own width (the
-        observer's and the controller's ``logged``), never more than their states hold.
-    facts : ndarray, shape (4,)
-        What the period's record says that this call does not compute: the phase, the wake-up
-        lateness (s), the previous period's compute and I/O times (s).
+    period : Period
+        The phase's bundle (:func:`pkmctl.bundles.new_period`): its observer, controller and supervisor
+        (each advanced in place), the session's logs (``tau_all``: command then sent torque; the state
+        logs get the phase's own widths, never more than the states hold), the reference rows, the
+        packed robot, the velocity estimate, the drives' conversion (joint angle of one count in rad,
+        ±1, counts at zero), ``Ts`` (s) and the working arrays: the task position, the joint angles,
+        the torque sent last period (updated to this period's), the command, the torque to send, the
+        link's memory (kept across phases: the counter of the last fresh sample, whether there was one,
+        its joint angles and working memory) and the record's facts (the phase, the wake-up lateness
+        (s), the previous period's compute and I/O times (s)).
     ring : ndarray of float64
         The telemetry ring (:mod:`pkmctl.telemetry.ring`; :func:`~pkmctl.telemetry.ring.off` when
         nothing streams): the period's record is written into it (:func:`stream_record`).
     """
+    obs_step, op, ostate = period.observer.step, period.observer.params, period.observer.state
+    ctrl_step, cp, cstate = period.controller.step, period.controller.params, period.controller.state
+    sp, sst, logs = period.supervisor.params, period.supervisor.state, period.logs
+    rows, rp = period.reference, period.robot
+    vhat, Ts, qm, X, link = period.vhat, period.Ts, period.qm, period.X, period.link
+    tau_prev, tau_cmd, tau_out = period.tau_prev, period.tau_cmd, period.tau_out
+    log_ostate, log_cstate = logs.observer_state, logs.controller_state
     n = qm.shape[0]
     ref = rows[min(k, rows.shape[0] - 1)]
     if fresh or k == 0:
-        joint_angles(counts, jpc, direction, offset, qm)
+        joint_angles(counts, period.joint_per_count, period.direction, period.offset, qm)
         if k > 0 and link[1] > 0.0:
-            _catch_up(counter - link[0], qm, link, rp, steps, op, ostate, tau_prev, ref, vhat)
+            _catch_up(counter - link[0], qm, link, rp, obs_step, op, ostate, tau_prev, ref, vhat)
         link[0], link[1] = counter, 1.0
         for i in range(n):
             link[2 + i] = qm[i]
     else:  # no new sample: the measurement goes on along the estimate instead of standing still
         for i in range(n):
             qm[i] += vhat[i] * Ts
-    control_period(
-        k,
-        counter,
-        k > 0 and fresh,
-        qm,
-        fresh,
-        late,
-        operator,
-        ref,
-        tau_prev,
-        rp,
-        steps.observer,
-        op,
-        ostate,
-        vhat,
-        steps.controller,
-        cp,
-        cstate,
-        tau_cmd,
-        sp,
-        sst,
-        X,
-        tau_out,
-    )
+    control_period(k, counter, k > 0 and fresh, qm, fresh, late, operator, ref, tau_prev, rp, obs_step, op,
+                   ostate, vhat, ctrl_step, cp, cstate, tau_cmd, sp, sst, X, tau_out)
     for i in range(n):
         tau_prev[i] = tau_out[i]
-        log_qm[row, i] = qm[i]
-        log_vhat[row, i] = vhat[i]
-        log_tau[row, i] = tau_cmd[i]
-        log_tau[row, n + i] = tau_out[i]
+        logs.q_m[row, i] = qm[i]
+        logs.qdot_hat[row, i] = vhat[i]
+        logs.tau_all[row, i] = tau_cmd[i]
+        logs.tau_all[row, n + i] = tau_out[i]
     for j in range(log_ostate.shape[1]):
         log_ostate[row, j] = ostate[j]
     for j in range(log_cstate.shape[1]):
         log_cstate[row, j] = cstate[j]
-    log_mode[row] = sst[0]
-    stream_record(ring, row, counter, fresh, sst[0], facts, qm, vhat, tau_cmd, tau_out, ref,
+    logs.supervisor_mode[row] = sst[0]
+    stream_record(ring, row, counter, fresh, sst[0], period.facts, qm, vhat, tau_cmd, tau_out, ref,
                   log_ostate.shape[1], ostate, log_cstate.shape[1], cstate)
     return int(sst[0])
+
 
 
 RECORD_FIXED = ("row", "phase", "counter", "fresh", "supervisor_mode", "lateness", "compute", "io")
@@ -297,7 +230,7 @@ def stream_record(ring, row, counter, fresh, mode, facts, qm, vhat, tau_cmd, tau
 
 
 @njit(inline="always")
-def _catch_up(gap, qm, link, rp, steps, op, ostate, tau_prev, ref, vhat):
+def _catch_up(gap, qm, link, rp, obs_step, op, ostate, tau_prev, ref, vhat):
     """The observer steps of the robot periods between the last fresh sample and this one but the
     last (which the period itself runs), on the interpolated samples."""
     n = qm.shape[0]
@@ -306,4 +239,10 @@ def _catch_up(gap, qm, link, rp, steps, op, ostate, tau_prev, ref, vhat):
         f = j / gap
         for i in range(n):
             link[2 + n + i] = link[2 + i] + f * (qm[i] - link[2 + i])
-        steps.observer(rp, op, ostate, link[2 + n:], tau_prev, ref, vhat)
+        obs_step(rp, op, ostate, link[2 + n:], tau_prev, ref, vhat)
+
+
+with warnings.catch_warnings():  # Numba calls reading a step out of a bundle "experimental": said once, here
+    warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)
+    rt_period = kernel(types.int64(types.int64, types.int64, types.int64, types.int64[::1], types.boolean,
+                                   types.boolean, types.boolean, PERIOD, types.float64[::1]))(rt_period)

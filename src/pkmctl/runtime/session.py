@@ -100,10 +100,6 @@ class _Phase:
     controller: object
     supervisor: tuple
     observer_config: object = None
-    steps: object = None
-
-    def __post_init__(self) -> None:
-        self.steps = bind(self.observer, self.controller)
 
 
 @dataclass
@@ -126,6 +122,11 @@ class _Work:
         self.qm, self.tau_prev, self.tau_cmd, self.tau_out = (np.zeros(n) for _ in range(4))
         self.X, self.link = np.zeros(self.m), np.zeros(2 + 2 * n)
         self.facts = np.zeros(4)  # the telemetry record's phase, lateness, previous compute and I/O
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The working arrays a :class:`~pkmctl.bundles.Period` binds, by name."""
+        return {"qm": self.qm, "X": self.X, "tau_prev": self.tau_prev, "tau_cmd": self.tau_cmd,
+                "tau_out": self.tau_out, "link": self.link, "facts": self.facts}
 
 
 def _joint_path(robot, q0: np.ndarray, q1: np.ndarray, Ts: float, speed: float, hold: float) -> np.ndarray:
@@ -476,12 +477,10 @@ class Session:
         compute, reads = [], []
         for phase in phases:
             work = _Work(self.n, (phase.rows.shape[1] - 3 * self.n) // 3, phase.supervisor[1].copy())
-            ostate, cstate = phase.observer.state0.copy(), phase.controller.state0.copy()
-            vhat = phase.vhat0.copy()
+            period = self._bind(phase, scratch, work, rp)
             for k in range(12):
                 t0 = time.perf_counter()
-                self._call_period(k, k % 2, feedback, bool(k % 3), phase, rp, ostate, vhat, cstate, work,
-                                  scratch, _state_logs(phase, scratch), ring=ring_off())
+                self._call_period(k, k % 2, feedback, bool(k % 3), period, ring=ring_off())
                 compute.append(time.perf_counter() - t0)
         for _ in range(12):
             t0 = time.perf_counter()
@@ -489,46 +488,18 @@ class Session:
             reads.append(time.perf_counter() - t0)
         return float(np.median(compute[len(phases):]) + 2.0 * np.median(reads))
 
-    def _call_period(self, k, row, feedback, fresh, phase, rp, ostate, vhat, cstate, work, logs, state_logs,
-                     late=False, ring=None) -> int:
-        """One compiled period (:func:`~pkmctl.runtime.kernel.rt_period`); the supervisor's mode. Its
-        record goes into the session's telemetry ring (``ring``: another one, the warm-up's off ring)."""
-        return rt_period(
-            k,
-            row,
-            feedback.counter,
-            feedback.counts,
-            self._jpc,
-            self._dir,
-            self._offset,
-            self.Ts,
-            fresh,
-            late,
-            self.operator,
-            phase.rows,
-            phase.steps,
-            rp,
-            phase.observer.params,
-            ostate,
-            vhat,
-            phase.controller.params,
-            cstate,
-            phase.supervisor[0],
-            work.sst,
-            work.X,
-            work.qm,
-            work.tau_prev,
-            work.tau_cmd,
-            work.tau_out,
-            work.link,
-            logs["q_m"],
-            logs["qdot_hat"],
-            logs["tau_all"],
-            *state_logs,
-            logs["supervisor_mode"],
-            work.facts,
-            self._ring_array if ring is None else ring,
-        )
+    def _bind(self, phase: _Phase, logs: dict, work: _Work, rp: np.ndarray):
+        """``phase``'s :class:`~pkmctl.bundles.Period` on ``logs`` and ``work``, its observer and controller
+        from their initial states."""
+        return bind(phase.observer, phase.controller, (phase.supervisor[0], work.sst), phase.vhat0.copy(),
+                    phase.rows, rp, (self._jpc, self._dir, self._offset), self.Ts, work.arrays(), logs)
+
+    def _call_period(self, k, row, feedback, fresh, period, late=False, ring=None) -> int:
+        """One compiled period (:func:`~pkmctl.runtime.kernel.rt_period`) of a phase's bundle; the
+        supervisor's mode. Its record goes into the session's telemetry ring (``ring``: another one,
+        the warm-up's off ring)."""
+        return rt_period(k, row, feedback.counter, feedback.counts, fresh, late, self.operator, period,
+                         self._ring_array if ring is None else ring)
 
     def _loop(self, phases: list[_Phase], logs: dict, feedback: Feedback) -> tuple[str, str, int]:
         """Every phase, period by period; a stop of either category ends it. Returns the outcome, the
@@ -560,21 +531,18 @@ class Session:
         if phase.kind != EXPERIMENT and self._row > 0:  # start its observer at rest where the robot is
             phase.observer, phase.vhat0 = phase.observer_config.build(BuildContext(
                 self.model.robot, self.Ts, q0=logs["q_m"][self._row - 1].copy(), resolution=self.model.delta))
-        ostate, cstate = phase.observer.state0.copy(), phase.controller.state0.copy()
-        vhat = phase.vhat0.copy()
-        state_logs = _state_logs(phase, logs)
-        self._running = (ostate, vhat, cstate, state_logs)  # what a category 0 stop goes on logging with
+        period = self._running = self._bind(phase, logs, work, rp)  # what a category 0 stop goes on with
         self.progress(f"phase: {PHASES[phase.kind]} ({phase.rows.shape[0] * self.Ts:.2f} s)")
         self._status["phase"] = PHASES[phase.kind]
         self._phase_k, limit = 0, phase.rows.shape[0]
         while self._phase_k < limit or work.sst[SupervisorState.MODE] != 0:
-            mode = self._period(phase, logs, feedback, rp, ostate, vhat, cstate, state_logs)
+            mode = self._period(phase, logs, feedback, period)
             if mode == STOPPED:
                 raise _Stop(self._stopped())
             if mode == TORQUE_OFF:
                 raise _Stop(self._torque_off(logs, feedback, None)[:2])
 
-    def _period(self, phase, logs, feedback, rp, ostate, vhat, cstate, state_logs, halting=False) -> int:
+    def _period(self, phase, logs, feedback, period, halting=False) -> int:
         """One paced period: wait, read, compute, write, log; the supervisor's mode after it."""
         pacer, period_ns, work = self._pacer_now, round(self.Ts * 1e9), self._work
         row, k = self._row, self._phase_k
@@ -598,8 +566,7 @@ class Session:
         t1 = now_ns()
         late = late or lateness > period_ns * (1 - self.options.phase)
         work.facts[0], work.facts[1] = phase.kind, woke * 1e-9
-        mode = self._call_period(k, row, feedback, fresh, phase, rp, ostate, vhat, cstate, work, logs,
-                                 state_logs, late)
+        mode = self._call_period(k, row, feedback, fresh, period, late)
         t2 = now_ns()
         if "x" in logs:
             logs["x"][row] = self.robot.true_state
@@ -633,13 +600,12 @@ class Session:
             self._warn(f"the quick stop could not be sent: {err}")
         phase, rp = self._phase_now, self.model.robot.packed()
         if self._running is None:
-            self._running = (phase.observer.state0.copy(), phase.vhat0.copy(), phase.controller.state0.copy(),
-                             _state_logs(phase, logs))
-        ostate, vhat, cstate, state_logs = self._running
+            self._running = self._bind(phase, logs, self._work, rp)
+        period = self._running
         at_rest = False
         for _ in range(max(1, round(self.options.brake_time / self.Ts))):
             try:
-                self._period(phase, logs, feedback, rp, ostate, vhat, cstate, state_logs, halting=True)
+                self._period(phase, logs, feedback, period, halting=True)
             except _Stop:
                 break
             except Exception as err:  # keep nothing from stopping the log: the robot brakes by itself
@@ -765,13 +731,3 @@ class Session:
             experiment = None
         return RuntimeResult(outcome, message, experiment, session, trip, timing, list(self.warnings),
                              self._signal)
-
-
-def _state_logs(phase: _Phase, logs: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The columns of the session's observer and controller state logs that ``phase`` fills.
-
-    The logs are as wide as the widest phase; a phase logs its own states only (the period kernel
-    copies as many as the log it is given has columns).
-    """
-    return (logs["observer_state"][:, : phase.observer.logged],
-            logs["controller_state"][:, : phase.controller.logged])
