@@ -30,7 +30,7 @@ on-disk cache (Numba's proxies would compile their constructors again in every p
 
 from __future__ import annotations
 
-from numba import njit, types
+from numba import config, njit, types
 from numba.experimental import structref
 
 from pkmctl.compiler import kernel
@@ -76,9 +76,22 @@ def _define(name: str, fields: list[str], doc: str) -> tuple[type, type]:
         The proxy's docstring.
     """
     typ = structref.register(type(f"{name}Type", (_Bundle,), {"__doc__": f"Numba type of :class:`{name}`."}))
+    if config.DISABLE_JIT:  # the kernels run as plain Python: a bundle is an object with its fields
+        plain = {"__doc__": doc, "__module__": __name__, "fields": tuple(fields)}
+        return typ, type(name, (_PlainBundle,), plain)
     proxy = type(name, (structref.StructRefProxy,), {"__doc__": doc, "__module__": __name__})
     structref.define_proxy(proxy, typ, fields)
     return typ, proxy
+
+
+class _PlainBundle:
+    """A bundle where Numba is disabled (``NUMBA_DISABLE_JIT=1``): its fields as attributes."""
+
+    fields: tuple[str, ...] = ()
+
+    def __init__(self, *values):
+        for name, value in zip(self.fields, values, strict=True):
+            setattr(self, name, value)
 
 
 ROLE_FIELDS = ["step", "params", "state"]
