@@ -75,7 +75,8 @@ def _define(name: str, fields: list[str], doc: str) -> tuple[type, type]:
     doc : str
         The proxy's docstring.
     """
-    typ = structref.register(type(f"{name}Type", (_Bundle,), {"__doc__": f"Numba type of :class:`{name}`."}))
+    typ = structref.register(type(f"{name}Type", (_Bundle,), {"__doc__": f"Numba type of :class:`{name}`.",
+                                                               "__module__": __name__}))  # pickled by name
     if config.DISABLE_JIT:  # the kernels run as plain Python: a bundle is an object with its fields
         plain = {"__doc__": doc, "__module__": __name__, "fields": tuple(fields)}
         return typ, type(name, (_PlainBundle,), plain)
