@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 from numba import types
 
-from pkmctl.bundles import LOOP, LOOPS, PERIOD, flat, new_loop, new_period
+from pkmctl.bundles import LOOP, LOOPS, PERIOD, STEPS, flat, new_loop, new_period, steps_of
 from pkmctl.closed_loop import closed_loop
 from pkmctl.context import BuildContext
 from pkmctl.loop import loop_bundle, prepare
@@ -40,10 +40,19 @@ def test_a_batch_bundle_stacks_every_array_and_shares_the_steps_and_settings():
 
 
 def test_each_constructor_takes_every_field_once():
-    for constructor, typ in ((new_loop, LOOP), (new_period, PERIOD)):
+    loop = [STEPS, *flat(LOOP, functions=False)]
+    for constructor, fields in ((new_loop, loop), (new_period, flat(PERIOD))):
         names = list(inspect.signature(constructor.py_func).parameters)
-        assert len(names) == len(set(names)) == len(flat(typ))
-        assert constructor.signatures[0] == tuple(flat(typ))
+        assert len(names) == len(set(names)) == len(fields)
+        assert constructor.signatures[0] == tuple(fields)
+    assert len(flat(LOOP)) == len(flat(LOOP, functions=False)) + len(STEPS.field_dict)
+
+
+def test_a_combination_of_steps_is_bound_once():
+    prepared = prepare(load_scenario("table4_dm"))
+    assert steps_of(prepared.kernels()) is steps_of(prepare(load_scenario("table4_dm")).kernels())
+    other = prepare(load_scenario("table4_pd")).kernels()
+    assert steps_of(other) is not steps_of(prepared.kernels())
 
 
 def test_a_runtime_period_writes_the_session_arrays_it_was_bound_to():

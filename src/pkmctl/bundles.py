@@ -19,7 +19,10 @@ Each bundle is a Numba structure (``numba.experimental.structref``), as
 
 The argument lists live here once: in each bundle's fields, and in its constructor
 (:func:`new_loop`, :func:`new_period`), whose parameters are the bundle's fields flattened, in order
-(:func:`flat`), and whose signature is derived from the bundle's type. A batch of runs is a
+(:func:`flat`), and whose signature is derived from the bundle's type. A simulated run's compiled steps
+come bound once per combination in a :class:`Steps` (:func:`steps_of`): converting a compiled function
+to a first-class function value costs about 40 µs per function and call, which a batch of short runs
+would pay six times per run. A batch of runs is a
 :class:`Loop` whose per-run arrays are stacked along a leading axis (:data:`LOOPS`, :func:`stacked`;
 :func:`new_loop` compiles both), and :func:`run_of` is run ``r``'s :class:`Loop` in it.
 
@@ -44,8 +47,8 @@ from pkmctl.kernels import (
 )
 
 __all__ = [
-    "LOOP", "LOOPS", "PERIOD", "Logs", "Loop", "LoopLogs", "Period", "Plant", "Role", "Supervisor", "flat",
-    "new_loop", "new_period", "run_of", "stacked",
+    "LOOP", "LOOPS", "PERIOD", "STEPS", "Logs", "Loop", "LoopLogs", "Period", "Plant", "Role", "Steps",
+    "Supervisor", "flat", "new_loop", "new_period", "new_steps", "run_of", "stacked", "steps_of",
 ]
 
 
@@ -107,6 +110,8 @@ LogsType, Logs = _define("Logs", LOGS_FIELDS, "What every period logs, row by ro
 LOOP_LOGS_FIELDS = ["x", "aux", "vibration_state", "X_measured"]
 LoopLogsType, LoopLogs = _define("LoopLogs", LOOP_LOGS_FIELDS,
                                  "What only a simulated period logs, row by row.")
+StepsType, Steps = _define("Steps", ["deriv", "sense", "check", "observer", "controller", "vibration"],
+                           "A run's compiled steps, bound once (:func:`steps_of`).")
 LoopType, Loop = _define("Loop", ["plant", "observer", "controller", "vibration", "supervisor", "logs",
                                   "loop_logs", "robot", "reference", "vhat0", "tau_max", "encoder", "aux",
                                   "Ts", "substeps", "delay", "oracle", "compute_delay"],
@@ -118,6 +123,13 @@ PeriodType, Period = _define("Period", ["observer", "controller", "supervisor", 
                              "(:func:`new_period`).")
 
 _V, _M, _A = types.float64[::1], types.float64[:, ::1], types.float64[:, :]
+
+STEPS = StepsType([("deriv", types.FunctionType(PLANT_DERIV)), ("sense", types.FunctionType(PLANT_SENSE)),
+                   ("check", types.FunctionType(PLANT_CHECK)),
+                   ("observer", types.FunctionType(OBSERVER_STEP)),
+                   ("controller", types.FunctionType(CONTROLLER_STEP)),
+                   ("vibration", types.FunctionType(VIBRATION_STEP))])
+"""A run's compiled steps (:class:`Steps`)."""
 
 
 def _role(step) -> types.StructRef:
@@ -172,42 +184,81 @@ LOOPS = stacked(LOOP)
 """A batch of simulated runs: :data:`LOOP` with each array stacked along a leading axis of runs."""
 
 
-def flat(typ) -> list:
+def flat(typ, functions: bool = True) -> list:
     """The types of a bundle's constructor parameters: its fields in order, a bundle among them by its own.
 
     Parameters
     ----------
     typ : numba type
         A bundle's type.
+    functions : bool
+        Include the compiled steps (False: they come bound in one :class:`Steps`).
     """
     out = []
     for t in typ.field_dict.values():
-        out.extend(flat(t) if isinstance(t, _Bundle) else [t])
+        if isinstance(t, _Bundle):
+            out.extend(flat(t, functions))
+        elif functions or not isinstance(t, types.FunctionType):
+            out.append(t)
     return out
 
 
-def new_loop(deriv, sense, check, plant_params, x0, observer_step, observer_params, observer_state,
-             controller_step, controller_params, controller_state, vibration_step, vibration_params,
-             vibration_state, supervisor_params, supervisor_state, log_q_m, log_qdot_hat, log_tau_all,
-             log_observer_state, log_controller_state, log_supervisor_mode, log_x, log_aux,
-             log_vibration_state, log_X_measured, robot, reference, vhat0, tau_max, encoder, aux, Ts,
-             substeps, delay, oracle, compute_delay):
-    """A :class:`Loop` (or, with every array stacked along a batch axis, a batch of them).
-
-    Called by keyword from Python (:meth:`pkmctl.loop.PreparedRun.bundle`); ``log_NAME`` is the run's log
-    ``NAME``.
+@kernel(STEPS(*flat(STEPS)))
+def new_steps(deriv, sense, check, observer, controller, vibration):
+    """A :class:`Steps`: a run's compiled steps as first-class functions.
 
     Parameters
     ----------
     deriv, sense, check : PLANT_DERIV, PLANT_SENSE, PLANT_CHECK
         The plant's compiled derivative, sensed vector and validity check.
+    observer, controller, vibration : OBSERVER_STEP, CONTROLLER_STEP, VIBRATION_STEP
+        The components' compiled steps.
+    """
+    return Steps(deriv, sense, check, observer, controller, vibration)
+
+
+_BOUND: dict[tuple, tuple] = {}
+
+
+def steps_of(kernels: dict) -> Steps:
+    """``kernels``' :class:`Steps`, bound once per combination of compiled steps and kept.
+
+    Converting a compiled function to a first-class function value costs about 40 µs per function and
+    call; bound once, a run's bundle costs its arrays only.
+
+    Parameters
+    ----------
+    kernels : dict
+        The steps by :class:`Steps`' field names (:meth:`pkmctl.loop.PreparedRun.kernels`).
+    """
+    functions = tuple(kernels[name] for name in STEPS.field_dict)
+    key = tuple(map(id, functions))
+    if key not in _BOUND:
+        _BOUND[key] = (functions, new_steps(*functions))  # the functions kept: their ids stay theirs
+    return _BOUND[key][1]
+
+
+def new_loop(steps, plant_params, x0, observer_params, observer_state, controller_params, controller_state,
+             vibration_params, vibration_state, supervisor_params, supervisor_state, log_q_m, log_qdot_hat,
+             log_tau_all, log_observer_state, log_controller_state, log_supervisor_mode, log_x, log_aux,
+             log_vibration_state, log_X_measured, robot, reference, vhat0, tau_max, encoder, aux, Ts,
+             substeps, delay, oracle, compute_delay):
+    """A :class:`Loop` (or, with every array stacked along a batch axis, a batch of them).
+
+    Called by keyword from Python (:func:`pkmctl.loop.loop_bundle`); ``log_NAME`` is the run's log
+    ``NAME``.
+
+    Parameters
+    ----------
+    steps : Steps
+        The run's compiled steps (:func:`steps_of`).
     plant_params, x0 : ndarray
         The plant's parameters (the truth) and initial state ``[q (rad), q̇ (rad/s), ...]``.
-    observer_step, observer_params, observer_state : OBSERVER_STEP, ndarray, ndarray
-        The velocity observer's step, parameters and state (advanced in place by the loop).
-    controller_step, controller_params, controller_state : CONTROLLER_STEP, ndarray, ndarray
+    observer_params, observer_state : ndarray
+        The velocity observer's parameters and state (advanced in place by the loop).
+    controller_params, controller_state : ndarray
         The controller's.
-    vibration_step, vibration_params, vibration_state : VIBRATION_STEP, ndarray, ndarray
+    vibration_params, vibration_state : ndarray
         The vibration-control stage's.
     supervisor_params, supervisor_state : ndarray
         The supervisor's (``supervisor_state[0]``: its mode).
@@ -233,10 +284,10 @@ ndarray
     compute_delay : float
         Fraction of the period during which the previous input still acts.
     """
-    return Loop(Plant(deriv, sense, check, plant_params, x0),
-                Role(observer_step, observer_params, observer_state),
-                Role(controller_step, controller_params, controller_state),
-                Role(vibration_step, vibration_params, vibration_state),
+    return Loop(Plant(steps.deriv, steps.sense, steps.check, plant_params, x0),
+                Role(steps.observer, observer_params, observer_state),
+                Role(steps.controller, controller_params, controller_state),
+                Role(steps.vibration, vibration_params, vibration_state),
                 Supervisor(supervisor_params, supervisor_state),
                 Logs(log_q_m, log_qdot_hat, log_tau_all, log_observer_state, log_controller_state,
                      log_supervisor_mode),
@@ -244,7 +295,8 @@ ndarray
                 tau_max, encoder, aux, Ts, substeps, delay, oracle, compute_delay)
 
 
-new_loop = kernel([LOOP(*flat(LOOP)), LOOPS(*flat(LOOPS))])(new_loop)
+new_loop = kernel([LOOP(STEPS, *flat(LOOP, functions=False)),
+                   LOOPS(STEPS, *flat(LOOPS, functions=False))])(new_loop)
 
 
 def new_period(observer_step, observer_params, observer_state, controller_step, controller_params,

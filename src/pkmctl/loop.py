@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pkmctl.bundles import new_loop
+from pkmctl.bundles import new_loop, steps_of
 from pkmctl.closed_loop import (
     BATCH_SIGNATURE,
     BOUND_DERIV,
@@ -242,11 +242,11 @@ class PreparedRun:
                 "X_measured": np.zeros((*lead, N, len(self.robot.axes)))}
 
     def kernels(self) -> dict:
-        """The compiled steps, by :func:`~pkmctl.bundles.new_loop`'s names (the same for a whole batch)."""
+        """The compiled steps, by :class:`~pkmctl.bundles.Steps`' names (the same for a whole batch)."""
         plant = self.plant
         return {"deriv": plant.deriv, "sense": plant.sense, "check": plant.check,
-                "observer_step": self.observer.step, "controller_step": self.controller.step,
-                "vibration_step": self.vibration.step}
+                "observer": self.observer.step, "controller": self.controller.step,
+                "vibration": self.vibration.step}
 
     def arrays(self) -> dict:
         """The per-run arrays, by :func:`~pkmctl.bundles.new_loop`'s names (stacked along a batch axis by
@@ -292,7 +292,8 @@ def loop_bundle(kernels: dict, arrays: dict, settings: dict, logs: dict):
     logs : dict of str to ndarray
         :meth:`PreparedRun.logs`, filled in place by the loop.
     """
-    return new_loop(**kernels, **arrays, **settings, **{f"log_{name}": log for name, log in logs.items()})
+    logs = {f"log_{name}": log for name, log in logs.items()}
+    return new_loop(steps_of(kernels), **arrays, **settings, **logs)
 
 
 def check_delay(scenario) -> None:

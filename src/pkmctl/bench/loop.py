@@ -319,11 +319,12 @@ def _periods(k0, period, qm_log):
     """The control periods of a :class:`~pkmctl.bundles.Period` on the rows of ``qm_log`` from ``k0``."""
     o, c, s = period.observer, period.controller, period.supervisor
     obs_step, op, ostate, ctrl_step, cp, cstate = o.step, o.params, o.state, c.step, c.params, c.state
+    sp, sst = s.params, s.state  # read once: a bundle's field read per period costs a reference count
     rows, rp, vhat, X, tau_prev, tau_cmd, tau_out = (period.reference, period.robot, period.vhat, period.X,
                                                     period.tau_prev, period.tau_cmd, period.tau_out)
     for k in range(k0, qm_log.shape[0]):
         control_period(k, k, k > 0, qm_log[k], True, False, False, rows[k], tau_prev, rp, obs_step, op,
-                       ostate, vhat, ctrl_step, cp, cstate, tau_cmd, s.params, s.state, X, tau_out)
+                       ostate, vhat, ctrl_step, cp, cstate, tau_cmd, sp, sst, X, tau_out)
         for i in range(tau_prev.shape[0]):
             tau_prev[i] = tau_out[i]
     return tau_out[0]
