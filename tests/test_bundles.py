@@ -12,7 +12,7 @@ from pkmctl.bundles import LOOP, LOOPS, PERIOD, STEPS, flat, new_loop, new_perio
 from pkmctl.closed_loop import closed_loop
 from pkmctl.context import BuildContext
 from pkmctl.loop import loop_bundle, prepare
-from pkmctl.runtime.kernel import bind, rt_period
+from pkmctl.runtime.kernel import bind, rt_period, work_arrays
 from pkmctl.scenario import load_scenario
 from pkmctl.supervisor import SupervisorState
 from pkmctl.telemetry.ring import off as ring_off
@@ -61,8 +61,7 @@ def test_a_runtime_period_writes_the_session_arrays_it_was_bound_to():
     n, m, rows = prepared.n, len(prepared.robot.axes), 3
     sp, sst = sc.safety.build(BuildContext(prepared.robot, sc.simulation.Ts, reference=prepared.reference,
                                            act=True))
-    work = {"qm": np.zeros(n), "X": np.zeros(m), "tau_prev": np.zeros(n), "tau_cmd": np.zeros(n),
-            "tau_out": np.zeros(n), "link": np.zeros(2 + 2 * n), "facts": np.zeros(4)}
+    work = work_arrays(n, m)
     logs = {name: np.zeros((rows,) + log.shape[1:]) for name, log in prepared.logs().items()}
     drives = (np.full(n, prepared.delta), np.ones(n), np.zeros(n, dtype=np.int64))
     period = bind(prepared.observer, prepared.controller, (sp, sst), prepared.vhat0.copy(),

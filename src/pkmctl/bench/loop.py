@@ -349,7 +349,7 @@ def period_compute(repeats: int = 15, name: str = "table4_dm") -> dict:
         ``per_period_ns_median`` (ns), ``periods`` (per pass) and ``what``.
     """
     from pkmctl.context import BuildContext
-    from pkmctl.runtime.kernel import bind
+    from pkmctl.runtime.kernel import bind, work_arrays
 
     scenario = load_scenario(name)
     prepared = prepare(scenario)
@@ -363,10 +363,8 @@ def period_compute(repeats: int = 15, name: str = "table4_dm") -> dict:
     logs = {name: log[:2] for name, log in prepared.logs().items()}  # the bundle's; the bench writes none
 
     def once():
-        work = {"qm": np.zeros(n), "X": np.zeros(m), "tau_prev": np.zeros(n), "tau_cmd": np.zeros(n),
-                "tau_out": np.zeros(n), "link": np.zeros(2 + 2 * n), "facts": np.zeros(4)}
         period = bind(prepared.observer, prepared.controller, (sp, sst0.copy()), prepared.vhat0.copy(), rows,
-                      prepared.robot.packed(), drives, scenario.simulation.Ts, work, logs)
+                      prepared.robot.packed(), drives, scenario.simulation.Ts, work_arrays(n, m), logs)
         t0 = time.perf_counter()
         _periods(0, period, qm)
         return time.perf_counter() - t0

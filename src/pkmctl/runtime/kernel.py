@@ -26,7 +26,27 @@ from pkmctl.compiler import kernel
 from pkmctl.period import control_period, joint_angles
 from pkmctl.telemetry import ring as _ring
 
-__all__ = ["MAX_CATCH_UP", "RECORD_FIXED", "bind", "record_signals", "rt_period", "stream_record"]
+__all__ = [
+    "MAX_CATCH_UP", "RECORD_FIXED", "bind", "record_signals", "rt_period", "stream_record", "work_arrays"
+]
+
+
+def work_arrays(n: int, m: int) -> dict[str, np.ndarray]:
+    """A session's working arrays, zeroed, by the names :func:`bind` takes them.
+
+    Parameters
+    ----------
+    n, m : int
+        Joints; task coordinates.
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``qm`` (rad), ``X`` (m), ``tau_prev``, ``tau_cmd``, ``tau_out`` (N·m), ``link`` (the link's memory,
+        ``2 + 2n``) and ``facts`` (the telemetry record's phase, lateness, previous compute and I/O).
+    """
+    return {"qm": np.zeros(n), "X": np.zeros(m), "tau_prev": np.zeros(n), "tau_cmd": np.zeros(n),
+            "tau_out": np.zeros(n), "link": np.zeros(2 + 2 * n), "facts": np.zeros(4)}
 
 
 def bind(observer, controller, supervisor: tuple, vhat, rows, robot, drives: tuple, Ts: float, work: dict,
@@ -51,8 +71,7 @@ def bind(observer, controller, supervisor: tuple, vhat, rows, robot, drives: tup
     Ts : float
         The period, s.
     work : dict of str to ndarray
-        The session's working arrays ``qm``, ``X``, ``tau_prev``, ``tau_cmd``, ``tau_out``, ``link`` and
-        ``facts`` (:func:`rt_period`).
+        The session's working arrays (:func:`work_arrays`).
     logs : dict of str to ndarray
         The session's logs (``q_m``, ``qdot_hat``, ``tau_all``, ``observer_state``, ``controller_state``,
         ``supervisor_mode``); the phase fills the columns of the state logs its components log.

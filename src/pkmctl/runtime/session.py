@@ -59,7 +59,7 @@ from pkmctl.clock import (
 from pkmctl.context import BuildContext
 from pkmctl.errors import ScenarioError
 from pkmctl.hardware.interface import Feedback, HardwareError
-from pkmctl.runtime.kernel import bind, rt_period
+from pkmctl.runtime.kernel import bind, rt_period, work_arrays
 from pkmctl.runtime.options import RuntimeOptions
 from pkmctl.runtime.records import (
     PHASES,
@@ -118,15 +118,12 @@ class _Work:
     facts: np.ndarray = None
 
     def __post_init__(self) -> None:
-        n = self.n
-        self.qm, self.tau_prev, self.tau_cmd, self.tau_out = (np.zeros(n) for _ in range(4))
-        self.X, self.link = np.zeros(self.m), np.zeros(2 + 2 * n)
-        self.facts = np.zeros(4)  # the telemetry record's phase, lateness, previous compute and I/O
+        for name, array in work_arrays(self.n, self.m).items():
+            setattr(self, name, array)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The working arrays a :class:`~pkmctl.bundles.Period` binds, by name."""
-        return {"qm": self.qm, "X": self.X, "tau_prev": self.tau_prev, "tau_cmd": self.tau_cmd,
-                "tau_out": self.tau_out, "link": self.link, "facts": self.facts}
+        return {name: getattr(self, name) for name in work_arrays(0, 0)}
 
 
 def _joint_path(robot, q0: np.ndarray, q1: np.ndarray, Ts: float, speed: float, hold: float) -> np.ndarray:
