@@ -109,17 +109,17 @@ def rk4_step(deriv, pp, x, tau, h, k1, k2, k3, k4, tmp):
 
 
 def closed_loop(loop):
-    """Run ``ref.shape[0]`` sampling periods; returns ``(status, k, code)``.
+    """Run ``loop.reference.shape[0]`` sampling periods; returns ``(status, k, code)``.
 
     ``status`` is :data:`OK`, :data:`NON_FINITE`, :data:`INVALID_CONFIGURATION` (then ``code`` is
     the robot's status code) or :data:`STOPPED` (the supervisor, acting, brought the robot to rest);
-    ``k`` is the period at which the run stopped (N when it completed). ``ostate``, ``cstate``,
-    ``vstate``, the supervisor's ``sst`` and the noise generator in ``aux`` are advanced in place.
-    ``log_tau`` holds the controller's command (after the vibration stage) in its first n columns and
-    the applied torque in the last n; ``log_mode`` the supervisor's mode; ``log_aux`` the ``p``
-    auxiliary commands then the ``a`` auxiliary measurements (``aux``, :mod:`pkmctl.plant.auxiliary`);
-    ``log_X`` the supervisor's ``DGM(q_m)`` of the period (valid where it checked:
-    :func:`measured_positions`).
+    ``k`` is the period at which the run stopped (N when it completed). The observer's, the
+    controller's, the vibration stage's and the supervisor's states and the noise generator in
+    ``loop.aux`` are advanced in place. ``logs.tau_all`` holds the controller's command (after the
+    vibration stage) in its first n columns and the applied torque in the last n;
+    ``logs.supervisor_mode`` the supervisor's mode; ``loop_logs.aux`` the ``p`` auxiliary commands then
+    the ``a`` auxiliary measurements (:mod:`pkmctl.plant.auxiliary`); ``loop_logs.X_measured`` the
+    supervisor's ``DGM(q_m)`` of the period (valid where it checked: :func:`measured_positions`).
 
     Parameters
     ----------
