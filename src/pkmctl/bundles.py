@@ -98,17 +98,16 @@ class _PlainBundle:
             setattr(self, name, value)
 
 
-ROLE_FIELDS = ["step", "params", "state"]
-RoleType, Role = _define("Role", ROLE_FIELDS, "A component's compiled step, its parameters and its state.")
+RoleType, Role = _define("Role", ["step", "params", "state"],
+                         "A component's compiled step, its parameters and its state.")
 PlantType, Plant = _define("Plant", ["deriv", "sense", "check", "params", "state"],
                            "The plant's compiled derivative, sensed vector and check, its parameters and "
                            "initial state.")
 SupervisorType, Supervisor = _define("Supervisor", ["params", "state"],
                                      "The supervisor's parameters and state.")
-LOGS_FIELDS = ["q_m", "qdot_hat", "tau_all", "observer_state", "controller_state", "supervisor_mode"]
-LogsType, Logs = _define("Logs", LOGS_FIELDS, "What every period logs, row by row.")
-LOOP_LOGS_FIELDS = ["x", "aux", "vibration_state", "X_measured"]
-LoopLogsType, LoopLogs = _define("LoopLogs", LOOP_LOGS_FIELDS,
+LogsType, Logs = _define("Logs", ["q_m", "qdot_hat", "tau_all", "observer_state", "controller_state",
+                                  "supervisor_mode"], "What every period logs, row by row.")
+LoopLogsType, LoopLogs = _define("LoopLogs", ["x", "aux", "vibration_state", "X_measured"],
                                  "What only a simulated period logs, row by row.")
 StepsType, Steps = _define("Steps", ["deriv", "sense", "check", "observer", "controller", "vibration"],
                            "A run's compiled steps, bound once (:func:`steps_of`).")
