@@ -70,7 +70,7 @@ def real_log(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def five(real_log):
-    """The five unknowns calibrated from the one log (without the model-noise refits: the tests of it
+    """The five unknowns calibrated from the one log (without the noise replicates: the tests of them
     check the estimate, not its interval)."""
     from pkmctl.calibrate.calibration import calibrate
 

@@ -23,11 +23,12 @@ def five_out(real_log, tmp_path_factory):
     return out, json.loads((out / "calibration.json").read_text())
 
 
-@pytest.mark.xfail(strict=True, reason="measured over log seeds 0-4: the delay comes out 1.32-1.60 "
-                   "periods (truth 1.43) and the current loop 366-525 Hz (truth 410), along the ridge of "
-                   "their constant total lag, where the model's noise leaves shallow local minima "
-                   "(noise-free: 1.40, 396 Hz); the intervals, widened by the model-noise refits, cover "
-                   "the pair 2 times of 5")
+@pytest.mark.xfail(strict=True, reason="measured over log seeds 0-19: the delay comes out 1.05-1.69 "
+                   "periods (truth 1.43) and the current loop 283-606 Hz (truth 410), along the ridge of "
+                   "their constant total lag, where the noise leaves shallow local minima (noise-free: "
+                   "1.40, 396 Hz); seed 0, this log: 1.60 periods, 525 Hz. Their intervals, from the noise "
+                   "replicates, cover the truth 16 and 17 times of 20, but neither is within 10 % in every "
+                   "seed nor reported not identifiable")
 def test_five_unknowns_are_recovered_within_10_percent_or_reported_not_identifiable(five_out):
     _, js = five_out
     for p in js["parameters"]:
@@ -39,17 +40,18 @@ def test_five_unknowns_are_recovered_within_10_percent_or_reported_not_identifia
     assert js["cost"]["final"] < 0.05 * js["cost"]["prior"]  # the wrong start was far off
 
 
-def test_the_model_noise_refits_widen_the_intervals_not_the_estimate(five_out, five):
-    """The command's default refits the local stage with 4 other realisations of the model's noise: the
-    estimate is the same as without them, each interval is at least as wide, and the delay's, whose
-    place along the ridge moves with the realisation, is wider by more than half."""
+def test_the_noise_replicates_widen_the_intervals_not_the_estimate(five_out, five):
+    """The command's default refits the local stage on 4 noise replicates (the log simulated at the
+    estimate, its noise and the model's redrawn): the estimate is the same as without them, each
+    interval is at least as wide, and the delay's, whose place along the ridge moves with the noise,
+    is wider by more than half."""
     _, js = five_out
     for i, p in enumerate(js["parameters"]):
         assert p["identifiable"] == bool(five.identifiable[i]), p
         if not p["identifiable"]:
             continue
         assert p["value"] == pytest.approx(five.value[i], rel=1e-12), p
-        assert p["std"] >= five.std[i] and p["std_model_noise"] > 0, p
+        assert p["std"] >= five.std[i] and p["std_replicates"] > 0, p
     delay = next(i for i, p in enumerate(js["parameters"]) if p["key"] == "delay")
     assert js["parameters"][delay]["std"] > 1.5 * five.std[delay]
 
@@ -115,7 +117,7 @@ COVERAGE_TRUTH = ["plant.model=flexible", "plant.f_n=41.7", "plant.zeta=0.062", 
 
 def _coverage(seeds, tmp_path, noise_seeds=None):
     """Fraction of the 95 % intervals (stiffness, damping, Coulomb friction; one 0.4 s cycle) covering
-    the truth (``noise_seeds``: the model-noise refits, the default when None)."""
+    the truth (``noise_seeds``: the noise replicates, the default when None)."""
     from pkmctl.calibrate.calibration import calibrate
 
     hits = total = 0
@@ -132,7 +134,7 @@ def _coverage(seeds, tmp_path, noise_seeds=None):
 
 
 def test_95_percent_intervals_cover_the_truth_over_5_seeds(tmp_path):
-    """Without the model-noise refits, which only widen the intervals (their own test is above): these
+    """Without the noise replicates, which only widen the intervals (their own test is above): these
     three parameters' intervals cover the truth without them (measured: 14 of 15)."""
     assert _coverage(range(100, 105), tmp_path, noise_seeds=0) >= 0.8
 

@@ -31,12 +31,13 @@ def test_a_known_part_that_dominates_brings_the_quantile_back_towards_the_normal
     assert Z95 < q < 1.001 * Z95
 
 
-def test_the_logs_part_is_at_least_the_models():
-    """The log's realisation of the noise moves the estimate as much as the model's: the deviation is
-    at least √2 times the model noise's, with the refits' degrees of freedom."""
-    std, q = combined_std(np.array([0.01]), np.array([0.02]), np.array([0.1]), blocks=4, seeds=4)
-    assert std[0] == pytest.approx(math.sqrt(2) * 0.1)
-    assert q[0] == pytest.approx(t.ppf(0.975, 8))
+def test_the_replicates_rule_where_they_spread_widest_with_their_degrees_of_freedom():
+    """The replicates redraw the log's noise and the model's: their spread is the whole deviation,
+    not a part added to the others; the sandwich and the jackknife stay as floors."""
+    std, q = combined_std(np.array([0.01, 0.3]), np.array([0.02, 0.01]), np.array([0.1, 0.2]),
+                          blocks=4, seeds=4)
+    assert std.tolist() == pytest.approx([0.1, 0.3])
+    assert q[0] == pytest.approx(t.ppf(0.975, 4)) and q[1] == pytest.approx(Z95)
 
 
 def test_without_refits_the_larger_of_the_sandwich_and_the_jackknife_rules():

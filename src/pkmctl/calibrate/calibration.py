@@ -20,7 +20,14 @@ import numpy as np
 from pkmctl.calibrate.delay import delay_grid, refine_minimum
 from pkmctl.calibrate.fit import NOISE_SEEDS, FitResult, fit
 from pkmctl.calibrate.logs import CalibrationLog, check_same_robot, load_calibration_log
-from pkmctl.calibrate.model import FAILED_RESIDUAL, MODEL_SETTINGS, Model, model_data, noise_settings
+from pkmctl.calibrate.model import (
+    FAILED_RESIDUAL,
+    MODEL_SETTINGS,
+    Model,
+    log_settings,
+    model_data,
+    noise_settings,
+)
 from pkmctl.calibrate.noise import encoder_noise_counts, noise_levels
 from pkmctl.calibrate.parameters import (
     DELAY,
@@ -173,9 +180,12 @@ def fit_figures(measured: dict, run) -> dict:
 
 def _model_of(logs: list[CalibrationLog], params: list[Parameter]) -> Model:
     sigmas = [noise_levels(log.signals, log.resolution) for log in logs]
-    settings = [noise_settings(log.data, _noise_counts([log]) or 0.0, log.resolution) for log in logs]
+    counts = [_noise_counts([log]) or 0.0 for log in logs]
+    settings = [noise_settings(log.data, c, log.resolution) for log, c in zip(logs, counts, strict=True)]
+    recorded = [log_settings(log.data, c) for log, c in zip(logs, counts, strict=True)]
     return Model(
-        [log.data for log in logs], [log.signals for log in logs], sigmas, params, logs[0].n_motors, settings
+        [log.data for log in logs], [log.signals for log in logs], sigmas, params, logs[0].n_motors, settings,
+        recorded,
     )
 
 
@@ -211,8 +221,8 @@ def calibrate(
     points : int, optional
         Candidates of the global stage.
     noise_seeds : int
-        Other realisations of the model's encoder noise refitted to widen the intervals
-        (:func:`pkmctl.calibrate.fit.noise_std`; 0: none).
+        Parametric bootstrap replicates (the logs and the model's noise redrawn) refitted for the
+        intervals (:func:`pkmctl.calibrate.fit.replicate_std`; 0: none).
     workers : int
         Local processes (1: this process, each batch on every core through Numba's threads).
     scheduler : str, optional

@@ -18,13 +18,14 @@
    :func:`pkmctl.calibrate.uncertainty.uncertainty` gives the covariance and the verdicts; a
    parameter that is not identifiable is put back at its prior and left out, the others refitted,
    until every remaining one is identifiable.
-4. **Jackknife and the model's noise.** The fit is repeated with each of :data:`JACKKNIFE_BLOCKS`
-   blocks of the log left out (:func:`jackknife_std`), and its local stage again with the model's
-   encoder noise drawn from ``noise_seeds`` other seeds (:func:`noise_std`). Each standard deviation
-   combines the log's noise (the larger of the sandwich's and the jackknife's, at least the model
-   noise's) and the model's in quadrature, with Student's quantile for the refits' few degrees of
-   freedom (:func:`pkmctl.calibrate.uncertainty.combined_std`); a parameter whose interval then spans
-   more than half its range is reported not determined (left at its prior in the overlay).
+4. **Jackknife and noise replicates.** The fit is repeated with each of :data:`JACKKNIFE_BLOCKS`
+   blocks of the log left out (:func:`jackknife_std`), and its local stage on ``noise_seeds``
+   parametric bootstrap replicates: the logs simulated at the estimate with their noise and the
+   model's redrawn (:func:`replicate_std`). Each standard deviation is the largest of the
+   sandwich's, the jackknife's and the replicates', with Student's quantile for the refits' few
+   degrees of freedom (:func:`pkmctl.calibrate.uncertainty.combined_std`); a parameter whose
+   interval then spans more than half its range is reported not determined (left at its prior in
+   the overlay).
 """
 
 from __future__ import annotations
@@ -55,7 +56,14 @@ MAX_ROUNDS = 6
 JACKKNIFE_BLOCKS = 4
 """Blocks of the jackknife (:func:`jackknife_std`)."""
 NOISE_SEEDS = 4
-"""Other realisations of the model's encoder noise whose fits give :func:`noise_std` (default)."""
+"""Parametric bootstrap replicates whose fits give :func:`replicate_std` (default)."""
+RIDGE_STEP = 0.1
+"""How far each replicate's extra start lies from the estimate along the cost's flattest direction
+(:func:`replicate_std`), unit coordinates: a tenth of the search box."""
+OTHER_BASIN = 3.0
+"""Ratio to the lowest end's cost beyond which a local fit's end lay in another basin: its start is
+not refitted on the replicates (:func:`in_the_basin`; measured on the tests' five unknowns, such ends
+cost 7–8 times the estimate's, and a replicate's ends within the basin 0.6–1.4 times)."""
 JACKKNIFE_NFEV = 8
 """Most iterations of each jackknife fit (it starts at the estimate)."""
 
@@ -272,32 +280,70 @@ def continued(ev: Evaluator, u0: np.ndarray, free: np.ndarray, max_nfev: int,
 
 
 def _local_stage(ev: Evaluator, starts: list[np.ndarray], free: np.ndarray, max_nfev: int,
-                 best: np.ndarray) -> tuple[np.ndarray, float]:
+                 best: np.ndarray) -> tuple[np.ndarray, float, list[float]]:
     """The local fits from ``starts`` and the fit continued over growing horizons from ``best``: the
-    lowest end and its cost."""
-    u, cost = None, np.inf
-    for end in [*(_local(ev, s, free, max_nfev) for s in starts), continued(ev, best, free, max_nfev)]:
-        c = cost_of(ev.one(end))
-        if c < cost:
-            u, cost = end, c
-    return u, cost
+    lowest end, its cost, and every end's cost (the continued fit's last)."""
+    ends = [*(_local(ev, s, free, max_nfev) for s in starts), continued(ev, best, free, max_nfev)]
+    costs = [cost_of(ev.one(end)) for end in ends]
+    k = int(np.argmin(costs))
+    return ends[k], costs[k], costs
 
 
-def noise_std(ev: Evaluator, u: np.ndarray, starts: list[np.ndarray], free: np.ndarray, max_nfev: int,
-              seeds: int = NOISE_SEEDS, progress=None) -> np.ndarray:
-    """The standard deviation of the free coordinates from the model's own noise realisation.
+def in_the_basin(starts: list[np.ndarray], costs: list[float]) -> list[np.ndarray]:
+    """The starts of the local stage worth refitting on a replicate: those whose ends cost at most
+    :data:`OTHER_BASIN` times the lowest end's, and the continued fit's start (the last), always.
 
-    The estimate depends on the one realisation of the encoder noise the model draws, independently
-    of the log's own noise: the cost's valleys are rugged, with shallow local minima whose places
-    move with the realisation, so that a refit from the estimate stays where it is. The local stage
-    is therefore run again from the same starts, and from the estimate, with the model's noise drawn
-    from ``seeds`` other seeds (:meth:`~pkmctl.calibrate.model.Model.reseeded`, the parameters not
-    free held), the lowest end kept (a start that falls in another basin, as a lightly damped mode's
-    frequency can, does not count as the noise's spread), and
-    ``σ² = Σ (u_s − ū)² / S`` over the ``S + 1`` realisations, the estimate's included. Measured on the
-    tests' five unknowns over 5 log seeds: the delay's and the current loop's 95 % intervals covered
-    the truth 0 times of 5 without it, 2 of 5 with it (every parameter: 19 of 25); the arms' bending
-    frequency's (one parameter, 6 log seeds) 1 time of 6 without it, 5 of 6 with it.
+    Parameters
+    ----------
+    starts : list of ndarray
+        The local stage's starts (the last: the start of the fit over growing horizons).
+    costs : list of float
+        Their ends' costs ``½‖r‖²``, in the same order.
+    """
+    low = min(costs)
+    return [s for s, c in zip(starts[:-1], costs[:-1], strict=True) if c <= OTHER_BASIN * low] + starts[-1:]
+
+
+def flattest_direction(J: np.ndarray) -> np.ndarray:
+    """The unit vector of the free coordinates along which the cost's quadratic model ``½‖J δ‖²`` rises
+    least: the right singular vector of ``J`` with the smallest singular value (sign: its largest
+    component positive).
+
+    Parameters
+    ----------
+    J : ndarray, shape (rows, m)
+        Jacobian of the weighted residuals in the free unit coordinates.
+    """
+    if not J.shape[1]:
+        return np.zeros(0)
+    d = np.linalg.svd(J, full_matrices=False)[2][-1]
+    return d * np.sign(d[np.argmax(np.abs(d))])
+
+
+def replicate_std(ev: Evaluator, u: np.ndarray, starts: list[np.ndarray], free: np.ndarray, max_nfev: int,
+                  seeds: int = NOISE_SEEDS, progress=None, ridge: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, int]:
+    """The standard deviation of the free coordinates over parametric bootstrap replicates.
+
+    The estimate depends on two realisations of the encoder noise: the log's own, through the real
+    closed loop and the encoders' quantization, and the one the model draws. The cost's valleys are
+    rugged, with shallow local minima whose places move with both, so the Jacobian's sandwich and the
+    jackknife (refits within the one log) miss most of the spread. Each replicate ``b`` simulates
+    every log at the estimate as it was recorded, with the log's noise and the model's drawn from
+    other seeds (:meth:`~pkmctl.calibrate.model.Model.replicate`), and runs the local stage on it
+    again: from the same starts that ended in the estimate's basin (:func:`in_the_basin`; the
+    parameters not free held), from the estimate, and from the
+    estimate displaced along the cost's flattest direction (``ridge``, :func:`flattest_direction`) by
+    :data:`RIDGE_STEP`, on alternate sides for alternate replicates, the lowest end kept. Along a
+    ridge (two parameters that act alike, as an actuation delay and a current loop's lag do) a refit
+    from the estimate alone stays in the estimate's own minimum. Then ``σ² = Σ_b (u_b − û)² / B``
+    over the ``B`` replicates that ran, around the estimate (the bootstrap's truth), with ``B``
+    degrees of freedom.
+
+    Measured on the tests' five unknowns over 20 log seeds: a refit with the model's noise alone
+    redrawn left the delay's 95 % intervals covering the truth 14 times of 20. In a missed seed every
+    realisation of the model's noise preferred the same place on the ridge (1.05 periods against the
+    truth's 1.43): the log's realisation, which only a replicate of the log redraws, had put it there.
 
     Parameters
     ----------
@@ -312,22 +358,40 @@ def noise_std(ev: Evaluator, u: np.ndarray, starts: list[np.ndarray], free: np.n
     max_nfev : int
         Most iterations of each local fit.
     seeds : int
-        Other seeds ``S``.
+        Replicates ``B`` asked for.
     progress : callable, optional
         ``progress(stage, done, total)``.
+    ridge : ndarray, shape (free count,), optional
+        The unit direction of the free coordinates the refits also start along (None: none).
+
+    Returns
+    -------
+    std : ndarray, shape (free count,)
+        ``σ_u`` (zeros when no replicate ran).
+    count : int
+        Replicates that ran (a log's replicate that does not run to its length is left out).
     """
     idx = np.flatnonzero(free)
     if not idx.size or seeds < 1:
-        return np.zeros(idx.size)
+        return np.zeros(idx.size), 0
     held = [np.where(free, s, u) for s in starts]
-    estimates = [u[idx]]
-    for s in range(1, seeds + 1):
-        other = Evaluator(ev.model.reseeded(s), ev.ex, ev.chunks)
-        estimates.append(_local_stage(other, [*held[:-1], u], free, max_nfev, held[-1])[0][idx])
-        ev.count += other.count
+    ends = []
+    for b in range(1, seeds + 1):
+        model = ev.model.replicate(ev.values(u), b)
+        if model is not None:
+            other = Evaluator(model, ev.ex, ev.chunks)
+            more = [u]
+            if ridge is not None and ridge.size:
+                displaced = u.copy()
+                displaced[idx] = np.clip(u[idx] + (-1) ** b * RIDGE_STEP * ridge, 0.0, 1.0)
+                more.append(displaced)
+            ends.append(_local_stage(other, [*held[:-1], *more], free, max_nfev, held[-1])[0][idx])
+            ev.count += other.count
         if progress:
-            progress("model noise", s, seeds)
-    return np.std(np.array(estimates), axis=0, ddof=1)
+            progress("noise replicates", b, seeds)
+    if not ends:
+        return np.zeros(idx.size), 0
+    return np.sqrt(np.mean((np.array(ends) - u[idx]) ** 2, axis=0)), len(ends)
 
 
 def jackknife_std(
@@ -411,7 +475,7 @@ def fit(
     max_nfev : int
         Most iterations of each local fit.
     noise_seeds : int
-        Other realisations of the model's noise refitted for :func:`noise_std` (0: none).
+        Noise replicates refitted for :func:`replicate_std` (0: none).
     progress : callable, optional
         ``progress(stage, done, total)``.
     """
@@ -439,7 +503,7 @@ def fit(
     order = np.argsort(costs)[:LOCAL_STARTS]
     starts = [cands[int(i)] for i in order] + [cands[best]]  # the last: over growing horizons
     report("least squares", 0, 1)
-    u, best_cost = _local_stage(ev, starts[:-1], free, max_nfev, starts[-1])
+    u, best_cost, end_costs = _local_stage(ev, starts[:-1], free, max_nfev, starts[-1])
     report("least squares", 1, 1)
     instants, count = model.instants()
     names = [p.name for p in model.params]
@@ -468,23 +532,25 @@ def fit(
     jack = jackknife_std(ev, u, free, instants, count, progress=report)
     seconds["jackknife"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    noise = noise_std(ev, u, starts, free, max_nfev, noise_seeds, progress=report)
-    seconds["model noise"] = time.perf_counter() - t0
+    ridge = flattest_direction(jacobian(ev, u, free, central=True)) if noise_seeds else None
+    again = in_the_basin(starts, end_costs)
+    noise, replicates = replicate_std(ev, u, again, free, max_nfev, noise_seeds, report, ridge)
+    seconds["noise replicates"] = time.perf_counter() - t0
     if free.any():
-        unc.std, unc.quantile = combined_std(unc.std, jack, noise, JACKKNIFE_BLOCKS, noise_seeds)
-        unc.jackknife, unc.model_noise = jack, noise
+        unc.std, unc.quantile = combined_std(unc.std, jack, noise, JACKKNIFE_BLOCKS, replicates)
+        unc.jackknife, unc.replicates = jack, noise
         idx = np.flatnonzero(free)
         wide = [k for k in range(idx.size) if unc.quantile[k] * unc.std[k] > SPAN_LIMIT]
         for k in wide:
             i = idx[k]
             reasons[i] = (
                 f"not determined: its 95 % interval spans {min(2 * unc.quantile[k] * unc.std[k], 9.99):.0%} "
-                "of its search range (block jackknife and the model's noise)"
+                "of its search range (block jackknife and the noise replicates)"
             )
             free[i], u[i] = False, u_prior[i]
         if wide:  # the others refitted with those at their priors; their spreads kept
             keep = [k for k in range(idx.size) if k not in wide]
-            unc.std, unc.jackknife, unc.model_noise = unc.std[keep], jack[keep], noise[keep]
+            unc.std, unc.jackknife, unc.replicates = unc.std[keep], jack[keep], noise[keep]
             unc.quantile = unc.quantile[keep]
             unc.cov = unc.cov[np.ix_(keep, keep)]
             unc.corr = unc.corr[np.ix_(keep, keep)]

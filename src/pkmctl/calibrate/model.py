@@ -17,6 +17,10 @@ sample and column, with ``σ`` each column's noise level (:mod:`pkmctl.calibrate
 candidate whose run fails (invalid, diverged) gets residuals of :data:`FAILED_RESIDUAL` ``(1 + |y|/σ)``
 everywhere.
 
+A **replicate** (:meth:`Model.replicate`) is a parametric bootstrap of the whole estimate: every log
+simulated at the estimate as it was recorded (quantized, with the encoder noise estimated from it,
+drawn from another seed) and fitted by the model with its own noise drawn from another seed too.
+
 Candidates are evaluated in chunks, each chunk one compiled batch (:func:`pkmctl.loop.run_batch`),
 mapped over the sweep engine's executors (:func:`pkmctl.sweep.executor`): this process (the batch on
 every core through Numba's threads), local processes, or a Dask cluster.
@@ -32,7 +36,7 @@ import numpy as np
 
 from pkmctl.calibrate.parameters import Parameter, apply
 
-__all__ = ["FAILED_RESIDUAL", "MODEL_SETTINGS", "Model", "model_data", "noise_settings"]
+__all__ = ["FAILED_RESIDUAL", "MODEL_SETTINGS", "Model", "log_settings", "model_data", "noise_settings"]
 
 MODEL_SETTINGS = (("sensor.quantize", False),)
 """What the model changes besides the parameters (with :func:`noise_settings`): no quantization."""
@@ -60,6 +64,25 @@ def noise_settings(data: dict, noise_counts: float, resolution: float) -> list[t
         ("sensor.noise_counts", math.sqrt(noise_counts**2 + quantization)),
         ("sensor.seed", seed),
     ]
+
+
+REPLICA_SEED = 2**20
+"""Added to a log's own encoder seed for its replicates (:meth:`Model.replicate`), far from the model's."""
+
+
+def log_settings(data: dict, noise_counts: float) -> list[tuple[str, object]]:
+    """The settings that simulate a log as it was recorded: its scenario's quantization, the encoder
+    noise estimated from it, and a seed of the replicates' own (:meth:`Model.replicate`).
+
+    Parameters
+    ----------
+    data : dict
+        The log's scenario data.
+    noise_counts : float
+        The encoders' noise estimated from the log, RMS counts.
+    """
+    seed = (int(data.get("sensor", {}).get("seed", 0)) + REPLICA_SEED) % 2**31
+    return [("sensor.noise_counts", float(noise_counts)), ("sensor.seed", seed)]
 
 
 def model_data(data: dict, params: list[Parameter], values, n_motors: int, *, settings=None) -> dict:
@@ -104,6 +127,8 @@ class Model:
         Motors of the robot.
     settings : list of list, optional
         Each log's model settings (:func:`noise_settings`).
+    recorded : list of list, optional
+        Each log's settings as it was recorded (:func:`log_settings`), for :meth:`replicate`.
     """
 
     datas: list
@@ -112,6 +137,7 @@ class Model:
     params: list
     n_motors: int
     settings: list | None = None
+    recorded: list | None = None
 
     @property
     def size(self) -> int:
@@ -137,6 +163,47 @@ class Model:
         settings = [[(k, (int(v) + offset) % 2**31 if k == "sensor.seed" else v) for k, v in log]
                     for log in self.settings] if self.settings else None
         return dataclasses.replace(self, settings=settings)
+
+    def replicate(self, values, offset: int) -> Model | None:
+        """A parametric bootstrap replicate at ``values``: every log simulated there as it was
+        recorded (:func:`log_settings`, the seed moved by ``offset``), fitted by this model with its
+        own noise :meth:`reseeded` by ``offset``.
+
+        Parameters
+        ----------
+        values : sequence of float
+            The estimate, one value per parameter in its key's units.
+        offset : int
+            Added to the seeds of the logs' and the model's noise (1, 2, …: one replicate each).
+
+        Returns
+        -------
+        Model or None
+            None when a log's replicate does not run to its log's length (or the logs' settings are
+            not known).
+        """
+        from pkmctl.loop import run_batch
+        from pkmctl.scenario import scenario_from_dict
+
+        if not self.recorded:
+            return None
+        moved = [[(k, (int(v) + offset) % 2**31 if k == "sensor.seed" else v) for k, v in log]
+                 for log in self.recorded]
+        runs = run_batch([scenario_from_dict(model_data(d, self.params, values, self.n_motors, settings=s))
+                          for d, s in zip(self.datas, moved, strict=True)])
+        measured = []
+        for run, logged in zip(runs, self.measured, strict=True):
+            if isinstance(run, Exception):
+                return None
+            signals = {}
+            for name, y in logged.items():
+                sim = np.asarray(run.signals[name], dtype=float)
+                sim = sim[:, None] if sim.ndim == 1 else sim
+                if sim.shape[0] < y.shape[0] or sim.shape[1] != y.shape[1]:
+                    return None
+                signals[name] = sim[: y.shape[0]]
+            measured.append(signals)
+        return dataclasses.replace(self.reseeded(offset), measured=measured)
 
     def samples_in_log(self) -> np.ndarray:
         """Each residual's sample within its own log (from 0 in every log): the horizons of

@@ -23,10 +23,10 @@ __all__ = ["to_json", "write_outputs"]
 UNITS = {"q_m": "rad", "tau": "N·m", "y_aux": "m/s²"}
 
 
-def _model_noise_std(cal, i: int) -> float | None:
-    """Parameter ``i``'s standard deviation from the model's noise realisation alone, in its key's
-    units (None: not estimated, or the parameter not fitted)."""
-    noise = cal.fit.final.model_noise
+def _replicates_std(cal, i: int) -> float | None:
+    """Parameter ``i``'s standard deviation over the noise replicates alone, in its key's units (None:
+    not estimated, or the parameter not fitted)."""
+    noise = cal.fit.final.replicates
     if noise is None or not cal.fit.free[i] or not noise.size:
         return None
     k = int(np.flatnonzero(cal.fit.free).tolist().index(i))
@@ -70,7 +70,7 @@ def to_json(cal: Calibration) -> dict:
                 "prior": float(cal.prior[i]),
                 "value": float(cal.value[i]),
                 "std": _num(cal.std[i]),
-                "std_model_noise": _model_noise_std(cal, i),
+                "std_replicates": _replicates_std(cal, i),
                 "interval95": [_num(cal.interval[i, 0]), _num(cal.interval[i, 1])],
                 "interval_quantile": _quantile(cal, i),
                 "bounds": [p.low, p.high],

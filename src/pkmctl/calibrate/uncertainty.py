@@ -24,9 +24,9 @@ when
 The singular values of ``J`` with its columns scaled to unit norm tell how close the set is to
 rank deficiency (the smallest against the largest).
 
-When a standard deviation is itself estimated from few refits (:func:`combined_std`), its interval
-uses Student's quantile at the Welch–Satterthwaite degrees of freedom (:func:`quantile95`) instead of
-the normal one.
+The deviation reported is the largest of the sandwich's, a block jackknife's and a parametric
+bootstrap's (:func:`combined_std`); when it is itself estimated from few refits, its interval uses
+Student's quantile at its degrees of freedom (:func:`quantile95`) instead of the normal one.
 """
 
 from __future__ import annotations
@@ -83,8 +83,8 @@ class Uncertainty:
         Lags of the Newey–West sum.
     jackknife : ndarray, shape (m,), optional
         The block jackknife's ``σ_u`` (:func:`pkmctl.calibrate.fit.jackknife_std`).
-    model_noise : ndarray, shape (m,), optional
-        ``σ_u`` from the model's own noise realisation (:func:`pkmctl.calibrate.fit.noise_std`).
+    replicates : ndarray, shape (m,), optional
+        ``σ_u`` of the parametric bootstrap replicates (:func:`pkmctl.calibrate.fit.replicate_std`).
     quantile : ndarray, shape (m,), optional
         The two-sided 95 % quantile of each interval (:func:`quantile95`; None: :data:`Z95`).
     """
@@ -96,7 +96,7 @@ class Uncertainty:
     reasons: list
     lags: int
     jackknife: np.ndarray | None = None
-    model_noise: np.ndarray | None = None
+    replicates: np.ndarray | None = None
     quantile: np.ndarray | None = None
 
     def q95(self) -> np.ndarray:
@@ -205,36 +205,33 @@ def quantile95(parts: list[tuple[np.ndarray, float]]) -> np.ndarray:
     return np.where(finite, t.ppf(0.975, nu), Z95)
 
 
-def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, noise: np.ndarray, blocks: int,
+def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, replicates: np.ndarray, blocks: int,
                  seeds: int) -> tuple[np.ndarray, np.ndarray]:
-    """The standard deviation of an estimate from the log's noise and the model's, and its quantile.
+    """The standard deviation of an estimate and its quantile: the largest of the sandwich's, the
+    jackknife's and the parametric bootstrap replicates' (:func:`pkmctl.calibrate.fit.replicate_std`).
 
-    The estimate's error has two independent parts: one from the log's realisation of the encoder
-    noise, one from the model's (:func:`pkmctl.calibrate.fit.noise_std`). The log's part is the
-    larger of the sandwich's and the jackknife's, and at least the model's: the two realisations are
-    of the same noise through the same closed loop, so that either moves the estimate as much as the
-    other (measured on the five unknowns of the tests over 20 log seeds: the delay's and the current
-    loop's estimates scattered 2–14 times the sandwich's and the jackknife's deviations, as much as the
-    model's realisation moved them). The model's part is estimated from ``seeds`` refits and the
-    jackknife's from ``blocks`` blocks, so the quantile is Student's (:func:`quantile95`).
+    The replicates redraw both realisations of the noise the estimate depends on, the log's and the
+    model's, so their spread is the whole deviation under the model; the sandwich and the jackknife
+    stay as floors (the jackknife also sees what the model misses on a real robot). The ruling part's
+    degrees of freedom give Student's quantile (:func:`quantile95`): the replicates' ``seeds``, the
+    jackknife's ``blocks − 1``, the sandwich's infinite.
 
     Parameters
     ----------
-    sandwich, jackknife, noise : ndarray, shape (m,)
-        ``σ_u`` of the sandwich, of the block jackknife and from the model's noise.
+    sandwich, jackknife, replicates : ndarray, shape (m,)
+        ``σ_u`` of the sandwich, of the block jackknife and of the replicates.
     blocks : int
-        Blocks of the jackknife (``blocks − 1`` degrees of freedom).
+        Blocks of the jackknife.
     seeds : int
-        Other realisations of the model's noise (``seeds`` degrees of freedom; 0: none).
+        Replicates that ran (0: none).
 
     Returns
     -------
     std, quantile : ndarray, shape (m,)
     """
-    jack_rules = jackknife > sandwich
-    log_part = np.maximum(np.maximum(sandwich, jackknife), noise if seeds else 0.0)
-    log_dof = np.where(jack_rules, max(blocks - 1, 1), np.inf)
+    replicates = replicates if seeds else np.zeros_like(sandwich)
+    std = np.maximum(np.maximum(sandwich, jackknife), replicates)
+    dof = np.where(jackknife > sandwich, float(max(blocks - 1, 1)), np.inf)
     if seeds:
-        log_dof = np.where(noise >= np.maximum(sandwich, jackknife), seeds, log_dof)
-    std = np.hypot(log_part, noise if seeds else 0.0)
-    return std, quantile95([(log_part**2, log_dof), *([(noise**2, seeds)] if seeds else [])])
+        dof = np.where(replicates >= np.maximum(sandwich, jackknife), float(seeds), dof)
+    return std, quantile95([(std**2, dof)])

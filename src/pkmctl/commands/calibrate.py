@@ -67,8 +67,9 @@ def calibrate(
         int,
         typer.Option(
             callback=number(int, min=0, max=100),
-            help="Other realisations of the model's encoder noise whose fits widen each interval "
-            "(0: none; each costs about one more least-squares stage).",
+            help="Noise replicates (the logs simulated at the estimate, their noise and the model's "
+            "redrawn) whose fits give the intervals (0: none; each costs about one more "
+            "least-squares stage).",
         ),
     ] = 4,
     workers: Annotated[
