@@ -58,7 +58,7 @@ def noise_settings(data: dict, noise_counts: float, resolution: float) -> list[t
         The log's encoder resolution, rad (0: not quantized).
     """
     quantization = 1.0 / 12.0 if resolution else 0.0
-    seed = (int(data.get("sensor", {}).get("seed", 0)) + 1) % 2**31
+    seed = _seed_after(data, 1)
     return [
         *MODEL_SETTINGS,
         ("sensor.noise_counts", math.sqrt(noise_counts**2 + quantization)),
@@ -81,8 +81,12 @@ def log_settings(data: dict, noise_counts: float) -> list[tuple[str, object]]:
     noise_counts : float
         The encoders' noise estimated from the log, RMS counts.
     """
-    seed = (int(data.get("sensor", {}).get("seed", 0)) + REPLICA_SEED) % 2**31
-    return [("sensor.noise_counts", float(noise_counts)), ("sensor.seed", seed)]
+    return [("sensor.noise_counts", float(noise_counts)), ("sensor.seed", _seed_after(data, REPLICA_SEED))]
+
+
+def _seed_after(data: dict, offset: int) -> int:
+    """The log's encoder seed moved by ``offset`` (a realisation of the noise other than the log's)."""
+    return (int(data.get("sensor", {}).get("seed", 0)) + offset) % 2**31
 
 
 def model_data(data: dict, params: list[Parameter], values, n_motors: int, *, settings=None) -> dict:
