@@ -67,6 +67,8 @@ def test_the_outputs_are_written_with_figures_and_a_valid_overlay(five_out):
             before = next(iter(js["fit"]["before"].values()))[col]
             assert fig["nrmse"] < before["nrmse"], col
     assert not [p for p in out.iterdir() if "staging" in p.name]
+    assert js["noise_replicates"] == 4  # the default, all of which ran
+    assert "the spread of 4 noise replicates" in (out / "calibration.md").read_text()
 
 
 def test_the_overlay_over_the_logs_scenario_reproduces_the_claimed_figures(five_out, real_log):

@@ -103,6 +103,12 @@ class FitResult:
         Model evaluations (each one run per log).
     seconds : dict
         Wall time per stage, s.
+    global_points : int
+        Candidates of the global stage.
+    resumed : int
+        Of them, found in the journal of an earlier run.
+    replicates : int
+        Noise replicates that ran (:func:`replicate_std`).
     """
 
     u: np.ndarray
@@ -118,6 +124,7 @@ class FitResult:
     seconds: dict = field(default_factory=dict)
     global_points: int = 0
     resumed: int = 0
+    replicates: int = 0
 
 
 class Evaluator:
@@ -569,4 +576,5 @@ def fit(
         seconds,
         len(cands),
         resumed,
+        replicates,
     )

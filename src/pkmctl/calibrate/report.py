@@ -34,6 +34,23 @@ def _replicates_std(cal, i: int) -> float | None:
     return _num(abs(p.from_unit(min(u + noise[k], 1.0)) - p.from_unit(max(u - noise[k], 0.0))) / 2)
 
 
+def _std_note(replicates: int) -> str:
+    """How the report's standard deviations and intervals were made.
+
+    Parameters
+    ----------
+    replicates : int
+        Noise replicates that ran.
+    """
+    from pkmctl.calibrate.fit import JACKKNIFE_BLOCKS
+
+    spread = (f" and the spread of {replicates} noise replicates (the log simulated at the estimate, its "
+              "noise and the model's redrawn, refitted)" if replicates else " (no noise replicates ran)")
+    return (f"Each std is the largest of the Jacobian's sandwich's, a {JACKKNIFE_BLOCKS}-block "
+            f"jackknife's{spread}; each interval takes Student's quantile at the ruling part's degrees of "
+            "freedom (`interval_quantile` in calibration.json).")
+
+
 def _quantile(cal, i: int) -> float | None:
     """The two-sided 95 % quantile of parameter ``i``'s interval (None: not fitted)."""
     if not cal.fit.free[i]:
@@ -106,6 +123,7 @@ def to_json(cal: Calibration) -> dict:
         "evaluations": cal.fit.evaluations,
         "global_points": cal.fit.global_points,
         "resumed_points": cal.fit.resumed,
+        "noise_replicates": cal.fit.replicates,
         "workers": cal.workers,
         "seconds": {**cal.fit.seconds, "total": cal.seconds},
     }
@@ -179,6 +197,8 @@ def markdown(cal: Calibration, js: dict) -> str:
         f"Cost ½‖r‖²: prior {_fmt(js['cost']['prior'])}, global start {_fmt(js['cost']['global_start'])}, "
         f"final {_fmt(js['cost']['final'])}. Delay estimated first: {js['delay_estimate_periods']:.3f} "
         f"periods. Encoder noise from the log: {_fmt(js['encoder_noise_counts'], 3)} counts RMS.",
+        "",
+        _std_note(js["noise_replicates"]),
         "",
         "Singular values of the sensitivity matrix (unit-norm columns): "
         + ", ".join(f"{s:.3g}" for s in js["singular_values"]),
