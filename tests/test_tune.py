@@ -166,3 +166,16 @@ def test_a_tuning_where_nothing_is_feasible_says_so_and_never_prints_inf(tmp_pat
     line = _summary(failed, "measured.rms_mm.x", tmp_path)
     assert not re.search(r"\binf\b", line) and "none feasible" in line
     assert _best(float("inf")) == _best(None) == "no feasible candidate yet"
+
+
+def test_the_command_exits_1_when_no_candidate_meets_the_constraints(tmp_path):
+    """The search ran and its outputs are written (tune.json, the convergence figure), but no candidate
+    is feasible: a script chaining the tuned gains must not go on, so the exit code says it."""
+    out = tmp_path / "t"
+    res = pkmctl("tune", "table4_pd", "--param", "controller.K_p=50:60", "--constraint",
+                 "max_abs_error<=1e-6", "--maxiter", "1", "--popsize", "2", "--workers", "1",
+                 "--out", str(out), timeout=300)
+    assert res.returncode == 1, res.stderr
+    assert "none feasible" in res.stderr or "infeasible" in res.stderr
+    record = json.loads((out / "tune.json").read_text())
+    assert record["tuned_toml_written"] is False and not (out / "tuned.toml").exists()

@@ -65,7 +65,10 @@ def tune(
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
     with_: Annotated[list[Path] | None, typer.Option("--with", help=WITH_HELP)] = None,
 ) -> None:
-    """Search gains with differential evolution; writes tuned.toml (only if better), tune.json, figures."""
+    """Search gains with differential evolution; writes tuned.toml (only if better), tune.json, figures.
+
+    Exits 1 when no candidate meets the constraints (tune.json says which failed, and by how much).
+    """
     from pkmctl import tune as tuning
     from pkmctl.calibrate.overlays import resolve_layers
     from pkmctl.output import staged_output
@@ -86,6 +89,8 @@ def tune(
                              note=lambda line: say(f"pkmctl: note: {line}"))
         tuning.write_outputs(result, base, stage)
     say(_summary(result, objective, out))
+    if not result.best_feasible:
+        raise typer.Exit(1)  # the search ran, its outputs are written, and no candidate met the constraints
 
 
 def _best(value: float | None) -> str:
