@@ -95,14 +95,14 @@ def test_the_command_interrupted_by_ctrl_c_resumes_from_its_journal(coulomb_log,
 @pytest.mark.slow
 def test_a_dask_cluster_on_loopback_gives_the_local_result(coulomb_log):
     """The same calibration on a Dask LocalCluster (one worker process, loopback, ``scheduler=``) as
-    in this process: the same estimate, bit for bit."""
+    in this process, with one noise replicate: the same estimate and interval, bit for bit."""
     pytest.importorskip("distributed")
     from distributed import LocalCluster
 
     from pkmctl.calibrate.calibration import calibrate
 
     params = ["plant.coulomb=0:20"]
-    local = calibrate([coulomb_log], params=params, points=8, noise_seeds=0)
+    local = calibrate([coulomb_log], params=params, points=8, noise_seeds=1)
     env = {"DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
@@ -110,7 +110,7 @@ def test_a_dask_cluster_on_loopback_gives_the_local_result(coulomb_log):
         with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
                           dashboard_address=None) as cluster:
             remote = calibrate([coulomb_log], params=params, points=8, scheduler=cluster.scheduler_address,
-                                  noise_seeds=0)
+                               noise_seeds=1)
     finally:
         for k, v in old.items():
             if v is None:
@@ -118,4 +118,5 @@ def test_a_dask_cluster_on_loopback_gives_the_local_result(coulomb_log):
             else:
                 os.environ[k] = v
     np.testing.assert_array_equal(remote.value, local.value)
-    assert remote.fit.cost == local.fit.cost
+    np.testing.assert_array_equal(remote.interval, local.interval)
+    assert remote.fit.cost == local.fit.cost and remote.fit.replicates == local.fit.replicates == 1
