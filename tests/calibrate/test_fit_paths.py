@@ -119,4 +119,4 @@ def test_a_dask_cluster_on_loopback_gives_the_local_result(coulomb_log):
                 os.environ[k] = v
     np.testing.assert_array_equal(remote.value, local.value)
     np.testing.assert_array_equal(remote.interval, local.interval)
-    assert remote.fit.cost == local.fit.cost and remote.fit.replicates == local.fit.replicates == 1
+    assert remote.fit.cost == local.fit.cost and remote.fit.replicates_run == local.fit.replicates_run == 1

@@ -31,13 +31,26 @@ def test_a_known_part_that_dominates_brings_the_quantile_back_towards_the_normal
     assert Z95 < q < 1.001 * Z95
 
 
-def test_the_replicates_rule_where_they_spread_widest_with_their_degrees_of_freedom():
+def test_the_replicates_rule_where_their_interval_is_widest_with_their_degrees_of_freedom():
     """The replicates redraw the log's noise and the model's: their spread is the whole deviation,
     not a part added to the others; the sandwich and the jackknife stay as floors."""
     std, q = combined_std(np.array([0.01, 0.3]), np.array([0.02, 0.01]), np.array([0.1, 0.2]),
                           blocks=4, seeds=4)
     assert std.tolist() == pytest.approx([0.1, 0.3])
     assert q[0] == pytest.approx(t.ppf(0.975, 4)) and q[1] == pytest.approx(Z95)
+
+
+def test_a_part_that_grows_never_narrows_the_interval():
+    """A sandwich deviation just above the replicates' must not swap their t quantile (4 degrees of
+    freedom: 2.78) for the normal one (1.96): the half-width is the widest part's."""
+    rep = np.array([1.0])
+    widths = []
+    for sandwich in (0.5, 0.99, 1.0, 1.01, 1.2, 1.5):
+        std, q = combined_std(np.array([sandwich]), np.zeros(1), rep, blocks=4, seeds=4)
+        assert std[0] == pytest.approx(max(sandwich, 1.0))
+        widths.append(float(q[0] * std[0]))
+    assert widths == sorted(widths)
+    assert widths[3] == pytest.approx(t.ppf(0.975, 4) * 1.0)  # 1.01 × 1.96 < 2.78
 
 
 def test_without_refits_the_larger_of_the_sandwich_and_the_jackknife_rules():

@@ -107,7 +107,7 @@ class FitResult:
         Candidates of the global stage.
     resumed : int
         Of them, found in the journal of an earlier run.
-    replicates : int
+    replicates_run : int
         Noise replicates that ran (:func:`replicate_std`).
     """
 
@@ -124,7 +124,7 @@ class FitResult:
     seconds: dict = field(default_factory=dict)
     global_points: int = 0
     resumed: int = 0
-    replicates: int = 0
+    replicates_run: int = 0
 
 
 class Evaluator:
@@ -289,7 +289,21 @@ def continued(ev: Evaluator, u0: np.ndarray, free: np.ndarray, max_nfev: int,
 def _local_stage(ev: Evaluator, starts: list[np.ndarray], free: np.ndarray, max_nfev: int,
                  best: np.ndarray) -> tuple[np.ndarray, float, list[float]]:
     """The local fits from ``starts`` and the fit continued over growing horizons from ``best``: the
-    lowest end, its cost, and every end's cost (the continued fit's last)."""
+    lowest end, its cost, and every end's cost (the continued fit's last).
+
+    Parameters
+    ----------
+    ev : Evaluator
+        The model's residuals.
+    starts : list of ndarray
+        Starts of the plain local fits, unit coordinates.
+    free : ndarray of bool
+        The coordinates fitted (the others held).
+    max_nfev : int
+        Most iterations of each fit.
+    best : ndarray
+        The start of the fit over growing horizons.
+    """
     ends = [*(_local(ev, s, free, max_nfev) for s in starts), continued(ev, best, free, max_nfev)]
     costs = [cost_of(ev.one(end)) for end in ends]
     k = int(np.argmin(costs))
@@ -345,7 +359,9 @@ def replicate_std(ev: Evaluator, u: np.ndarray, starts: list[np.ndarray], free: 
     ridge (two parameters that act alike, as an actuation delay and a current loop's lag do) a refit
     from the estimate alone stays in the estimate's own minimum. Then ``σ² = Σ_b (u_b − û)² / B``
     over the ``B`` replicates that ran, around the estimate (the bootstrap's truth), with ``B``
-    degrees of freedom.
+    degrees of freedom: a root-mean-square error, which holds the bootstrap's bias too (its ``χ²_B``
+    is exact for unbiased replicates only). Starting a replicate's refit at ``û``, its own truth,
+    which the estimator never starts from, can make the spread smaller than the estimator's.
 
     Measured on the tests' five unknowns over 20 log seeds: a refit with the model's noise alone
     redrawn left the delay's 95 % intervals covering the truth 14 times of 20. In a missed seed every
@@ -534,18 +550,21 @@ def fit(
             break
         u = _local(ev, u, free, max_nfev)
         report("least squares (identifiable set)", 1, 1)
+    else:  # rounds exhausted: the verdicts stand, the covariance is the final set's
+        J = jacobian(ev, u, free, central=True)
+        unc = uncertainty(J, ev.one(u), instants, count, [n for n, f in zip(names, free, strict=True) if f])
     seconds["local"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     jack = jackknife_std(ev, u, free, instants, count, progress=report)
     seconds["jackknife"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     ridge = flattest_direction(jacobian(ev, u, free, central=True)) if noise_seeds else None
-    again = in_the_basin(starts, end_costs)
-    noise, replicates = replicate_std(ev, u, again, free, max_nfev, noise_seeds, report, ridge)
+    again = in_the_basin(starts, end_costs)  # judged with every parameter free, as the starts ran
+    noise, replicates_run = replicate_std(ev, u, again, free, max_nfev, noise_seeds, report, ridge)
     seconds["noise replicates"] = time.perf_counter() - t0
     if free.any():
-        unc.std, unc.quantile = combined_std(unc.std, jack, noise, JACKKNIFE_BLOCKS, replicates)
-        unc.jackknife, unc.replicates = jack, noise
+        unc.std, unc.quantile = combined_std(unc.std, jack, noise, JACKKNIFE_BLOCKS, replicates_run)
+        unc.jackknife, unc.replicates = jack, (noise if replicates_run else None)
         idx = np.flatnonzero(free)
         wide = [k for k in range(idx.size) if unc.quantile[k] * unc.std[k] > SPAN_LIMIT]
         for k in wide:
@@ -557,7 +576,8 @@ def fit(
             free[i], u[i] = False, u_prior[i]
         if wide:  # the others refitted with those at their priors; their spreads kept
             keep = [k for k in range(idx.size) if k not in wide]
-            unc.std, unc.jackknife, unc.replicates = unc.std[keep], jack[keep], noise[keep]
+            unc.std, unc.jackknife = unc.std[keep], jack[keep]
+            unc.replicates = None if unc.replicates is None else unc.replicates[keep]
             unc.quantile = unc.quantile[keep]
             unc.cov = unc.cov[np.ix_(keep, keep)]
             unc.corr = unc.corr[np.ix_(keep, keep)]
@@ -576,5 +596,5 @@ def fit(
         seconds,
         len(cands),
         resumed,
-        replicates,
+        replicates_run,
     )

@@ -85,7 +85,15 @@ def log_settings(data: dict, noise_counts: float) -> list[tuple[str, object]]:
 
 
 def _seed_after(data: dict, offset: int) -> int:
-    """The log's encoder seed moved by ``offset`` (a realisation of the noise other than the log's)."""
+    """The log's encoder seed moved by ``offset`` (a realisation of the noise other than the log's).
+
+    Parameters
+    ----------
+    data : dict
+        The log's scenario data.
+    offset : int
+        Added to its ``sensor.seed`` (modulo 2³¹).
+    """
     return (int(data.get("sensor", {}).get("seed", 0)) + offset) % 2**31
 
 
@@ -183,9 +191,12 @@ class Model:
         Returns
         -------
         Model or None
-            None when a log's replicate does not run to its log's length (or the logs' settings are
-            not known).
+            None when a log's replicate does not validate or does not run to its log's length (or the
+            logs' settings are not known). A log without an encoder resolution has no noise estimate:
+            its replicates carry no encoder noise, as its model does not, and the sandwich and the
+            jackknife then rule its intervals.
         """
+        from pkmctl.errors import PkmctlError
         from pkmctl.loop import run_batch
         from pkmctl.scenario import scenario_from_dict
 
@@ -193,8 +204,12 @@ class Model:
             return None
         moved = [[(k, (int(v) + offset) % 2**31 if k == "sensor.seed" else v) for k, v in log]
                  for log in self.recorded]
-        runs = run_batch([scenario_from_dict(model_data(d, self.params, values, self.n_motors, settings=s))
-                          for d, s in zip(self.datas, moved, strict=True)])
+        try:
+            scenarios = [scenario_from_dict(model_data(d, self.params, values, self.n_motors, settings=s))
+                         for d, s in zip(self.datas, moved, strict=True)]
+        except PkmctlError:
+            return None
+        runs = run_batch(scenarios)
         measured = []
         for run, logged in zip(runs, self.measured, strict=True):
             if isinstance(run, Exception):

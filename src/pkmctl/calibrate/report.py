@@ -2,11 +2,14 @@
 
 * ``calibrated.toml``: the estimated keys as scenario sections, which ``--with`` lays over any
   scenario (parameters that are not identifiable are left out: the scenario keeps its own values);
-* ``calibration.json``: per parameter the prior, value, std, 95 % interval, bounds and verdict; the
-  correlation matrix and singular values; the costs; per signal the NRMSE and the variance accounted
-  for, before and after (and on the validation log); the model's settings and the costs in time;
-* ``calibration.md`` with ``signals.png`` (measured against the model before and after),
-  ``residuals.png`` (the residual after, and its amplitude spectrum) and ``correlation.png``.
+* ``calibration.json``: per parameter the prior, value, std (and ``std_replicates``, the noise
+  replicates' part), 95 % interval with its quantile, bounds and verdict; the number of noise
+  replicates that ran; the correlation matrix and singular values; the costs; per signal the NRMSE
+  and the variance accounted for, before and after (and on the validation log); the model's
+  settings and the costs in time;
+* ``calibration.md`` (with how each std and interval was made) and ``signals.png`` (measured
+  against the model before and after), ``residuals.png`` (the residual after, and its amplitude
+  spectrum) and ``correlation.png``.
 """
 
 from __future__ import annotations
@@ -44,11 +47,12 @@ def _std_note(replicates: int) -> str:
     """
     from pkmctl.calibrate.fit import JACKKNIFE_BLOCKS
 
-    spread = (f" and the spread of {replicates} noise replicates (the log simulated at the estimate, its "
-              "noise and the model's redrawn, refitted)" if replicates else " (no noise replicates ran)")
-    return (f"Each std is the largest of the Jacobian's sandwich's, a {JACKKNIFE_BLOCKS}-block "
-            f"jackknife's{spread}; each interval takes Student's quantile at the ruling part's degrees of "
-            "freedom (`interval_quantile` in calibration.json).")
+    parts = (f"the Jacobian's sandwich's, a {JACKKNIFE_BLOCKS}-block jackknife's and the spread of "
+             f"{replicates} noise replicates (the log simulated at the estimate, its noise and the model's "
+             "redrawn, refitted)" if replicates else
+             f"the Jacobian's sandwich's and a {JACKKNIFE_BLOCKS}-block jackknife's (no noise replicate ran)")
+    return (f"Each std is the largest of {parts}; each interval is the widest of theirs, each part taking "
+            "Student's quantile at its degrees of freedom (`interval_quantile` in calibration.json).")
 
 
 def _quantile(cal, i: int) -> float | None:
@@ -123,7 +127,7 @@ def to_json(cal: Calibration) -> dict:
         "evaluations": cal.fit.evaluations,
         "global_points": cal.fit.global_points,
         "resumed_points": cal.fit.resumed,
-        "noise_replicates": cal.fit.replicates,
+        "noise_replicates": cal.fit.replicates_run,
         "workers": cal.workers,
         "seconds": {**cal.fit.seconds, "total": cal.seconds},
     }

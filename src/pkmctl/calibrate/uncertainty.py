@@ -25,8 +25,9 @@ The singular values of ``J`` with its columns scaled to unit norm tell how close
 rank deficiency (the smallest against the largest).
 
 The deviation reported is the largest of the sandwich's, a block jackknife's and a parametric
-bootstrap's (:func:`combined_std`); when it is itself estimated from few refits, its interval uses
-Student's quantile at its degrees of freedom (:func:`quantile95`) instead of the normal one.
+bootstrap's, and the interval the widest of theirs, each part's deviation estimated from few refits
+taking Student's quantile at its degrees of freedom (:func:`combined_std`, :func:`quantile95`)
+instead of the normal one.
 """
 
 from __future__ import annotations
@@ -188,7 +189,8 @@ def uncertainty(
 
 def quantile95(parts: list[tuple[np.ndarray, float]]) -> np.ndarray:
     """The two-sided 95 % quantile of a standard deviation summed in quadrature from estimated parts:
-    Student's t at the Welch–Satterthwaite degrees of freedom ``ν = (Σ v_k)² / Σ (v_k² / ν_k)``.
+    Student's t at the Welch–Satterthwaite degrees of freedom ``ν = (Σ v_k)² / Σ (v_k² / ν_k)`` (for
+    one part, its own degrees of freedom).
 
     Parameters
     ----------
@@ -207,14 +209,18 @@ def quantile95(parts: list[tuple[np.ndarray, float]]) -> np.ndarray:
 
 def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, replicates: np.ndarray, blocks: int,
                  seeds: int) -> tuple[np.ndarray, np.ndarray]:
-    """The standard deviation of an estimate and its quantile: the largest of the sandwich's, the
-    jackknife's and the parametric bootstrap replicates' (:func:`pkmctl.calibrate.fit.replicate_std`).
+    """The standard deviation of an estimate and its interval's quantile, from the sandwich's, the
+    jackknife's and the parametric bootstrap replicates' deviations
+    (:func:`pkmctl.calibrate.fit.replicate_std`).
 
     The replicates redraw both realisations of the noise the estimate depends on, the log's and the
     model's, so their spread is the whole deviation under the model; the sandwich and the jackknife
-    stay as floors (the jackknife also sees what the model misses on a real robot). The ruling part's
-    degrees of freedom give Student's quantile (:func:`quantile95`): the replicates' ``seeds``, the
-    jackknife's ``blocks − 1``, the sandwich's infinite.
+    stay as floors (the jackknife also sees what the model misses on a real robot). Each part's
+    interval half-width is its deviation times Student's quantile at its degrees of freedom
+    (:func:`quantile95`: the replicates' ``seeds``, the jackknife's ``blocks − 1``, the sandwich's
+    infinite), and the widest rules — so that a part that grows never narrows the interval, as it
+    would if the largest deviation took its own quantile. The standard deviation reported is the
+    largest of the three, and the quantile the widest half-width over it.
 
     Parameters
     ----------
@@ -223,15 +229,17 @@ def combined_std(sandwich: np.ndarray, jackknife: np.ndarray, replicates: np.nda
     blocks : int
         Blocks of the jackknife.
     seeds : int
-        Replicates that ran (0: none).
+        Replicates that ran (0: none, and ``replicates`` is not used).
 
     Returns
     -------
     std, quantile : ndarray, shape (m,)
     """
-    replicates = replicates if seeds else np.zeros_like(sandwich)
-    std = np.maximum(np.maximum(sandwich, jackknife), replicates)
-    dof = np.where(jackknife > sandwich, float(max(blocks - 1, 1)), np.inf)
+    parts = [(sandwich, math.inf), (jackknife, float(max(blocks - 1, 1)))]
     if seeds:
-        dof = np.where(replicates >= np.maximum(sandwich, jackknife), float(seeds), dof)
-    return std, quantile95([(std**2, dof)])
+        parts.append((replicates, float(seeds)))
+    std = np.max([np.asarray(v, dtype=float) for v, _ in parts], axis=0)
+    half = np.max([quantile95([(np.asarray(v, dtype=float) ** 2, dof)]) * v for v, dof in parts], axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        quantile = np.where(std > 0, half / np.where(std > 0, std, 1.0), Z95)
+    return std, quantile

@@ -140,6 +140,9 @@ def calibrate(
         )
     with staged_output(out) as stage:
         write_outputs(cal, stage)
+    if cal.identifiable.any() and cal.fit.replicates_run < noise_seeds:
+        say(f"pkmctl: note: {cal.fit.replicates_run} of {noise_seeds} noise replicates ran (the others did "
+            "not run to the log's length at the estimate): the intervals rest on fewer refits")
     say(_summary(cal, out))
 
 
