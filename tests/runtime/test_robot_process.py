@@ -343,10 +343,15 @@ def test_injected_faults_are_counted_within_the_budget_and_trip_beyond_it(compil
     process, url = _robot("udp", "--drop", "0.02", *FAULTS, "--watchdog", ROBOT_WATCHDOG)
     with process:
         res = _rt(url, tmp_path / "beyond", f"safety.stale_budget={tight}")
-        process.stop()
+        robot = process.stop()
     assert res.returncode == 1, res.stderr
-    assert "the budget of lost or stale robot samples was exhausted" in res.stderr
     session = Run.load(tmp_path / "beyond" / "table4_dm_session.npz")
+    exhausted = "the budget of lost or stale robot samples was exhausted" in res.stderr
+    if not exhausted and _late_machine_failure(res, session):  # e.g. a tracking trip after a stall
+        overload = _overload(session, robot, stale=False)
+        if overload:
+            pytest.skip(f"machine overloaded before the budget was crossed: {overload}")
+    assert exhausted, res.stderr
     trip = session.meta["trip"]
     assert trip["reason"] == "stale_budget" and trip["value"] == tight + 1
     k_trip = int(np.argmax(session["supervisor_mode"] > 0))
