@@ -22,8 +22,9 @@
    blocks of the log left out (:func:`jackknife_std`), and its local stage on ``noise_seeds``
    parametric bootstrap replicates: the logs simulated at the estimate with their noise and the
    model's redrawn (:func:`replicate_std`). Each standard deviation is the largest of the
-   sandwich's, the jackknife's and the replicates', with Student's quantile for the refits' few
-   degrees of freedom (:func:`pkmctl.calibrate.uncertainty.combined_std`); a parameter whose
+   sandwich's, the jackknife's and the replicates', and each interval the widest of theirs, with
+   Student's quantile for the refits' few degrees of freedom
+   (:func:`pkmctl.calibrate.uncertainty.combined_std`); a parameter whose
    interval then spans more than half its range is reported not determined (left at its prior in
    the overlay).
 """
@@ -367,6 +368,7 @@ def replicate_std(ev: Evaluator, u: np.ndarray, starts: list[np.ndarray], free: 
     redrawn left the delay's 95 % intervals covering the truth 14 times of 20. In a missed seed every
     realisation of the model's noise preferred the same place on the ridge (1.05 periods against the
     truth's 1.43): the log's realisation, which only a replicate of the log redraws, had put it there.
+    With the replicates: 16 of 20 (every parameter: 90 of 100, against 87).
 
     Parameters
     ----------
