@@ -560,7 +560,7 @@ def fit(
     jack = jackknife_std(ev, u, free, instants, count, progress=report)
     seconds["jackknife"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ridge = flattest_direction(jacobian(ev, u, free, central=True)) if noise_seeds else None
+    ridge = flattest_direction(J) if noise_seeds else None  # J: the last round's, at the final u and free set
     again = in_the_basin(starts, end_costs)  # judged with every parameter free, as the starts ran
     noise, replicates_run = replicate_std(ev, u, again, free, max_nfev, noise_seeds, report, ridge)
     seconds["noise replicates"] = time.perf_counter() - t0

@@ -84,6 +84,19 @@ def log_settings(data: dict, noise_counts: float) -> list[tuple[str, object]]:
     return [("sensor.noise_counts", float(noise_counts)), ("sensor.seed", _seed_after(data, REPLICA_SEED))]
 
 
+def _moved(settings: list, offset: int) -> list:
+    """Each log's settings with its ``sensor.seed`` moved by ``offset`` (modulo 2³¹).
+
+    Parameters
+    ----------
+    settings : list of list of (str, object)
+        Per log, ``(section.key, value)`` settings.
+    offset : int
+        Added to the seed.
+    """
+    return [[(k, (int(v) + offset) % 2**31 if k == "sensor.seed" else v) for k, v in log] for log in settings]
+
+
 def _seed_after(data: dict, offset: int) -> int:
     """The log's encoder seed moved by ``offset`` (a realisation of the noise other than the log's).
 
@@ -172,9 +185,7 @@ class Model:
         offset : int
             Added to each log's model seed.
         """
-        settings = [[(k, (int(v) + offset) % 2**31 if k == "sensor.seed" else v) for k, v in log]
-                    for log in self.settings] if self.settings else None
-        return dataclasses.replace(self, settings=settings)
+        return dataclasses.replace(self, settings=_moved(self.settings, offset) if self.settings else None)
 
     def replicate(self, values, offset: int) -> Model | None:
         """A parametric bootstrap replicate at ``values``: every log simulated there as it was
@@ -202,8 +213,7 @@ class Model:
 
         if not self.recorded:
             return None
-        moved = [[(k, (int(v) + offset) % 2**31 if k == "sensor.seed" else v) for k, v in log]
-                 for log in self.recorded]
+        moved = _moved(self.recorded, offset)
         try:
             scenarios = [scenario_from_dict(model_data(d, self.params, values, self.n_motors, settings=s))
                          for d, s in zip(self.datas, moved, strict=True)]
