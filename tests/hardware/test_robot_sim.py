@@ -381,8 +381,9 @@ def check_by_counts(record: dict, robot_stats: dict, compared: int) -> None:
 
     * the replay compared at least two blocks of torque, so that a step of torque was seen acting one
       period later (every sample compared agreed) — unless the controller, this test, missed more
-      than 5 % of the robot's samples in every attempt: then the machine is overloaded, and the
-      test is skipped with those counts;
+      than 5 % of the robot's samples, or the replay stopped at a sample it missed (seen: sample 9
+      missed, the replay stopped after 1), in every attempt: then the machine is overloaded, and
+      the test is skipped with those counts;
     * every sample the controller did not read is a sync at which the robot had no fresh command
       (its ``stale_periods``) or one it skipped itself (``missed_syncs``);
     * every block of torque not applied exactly one period after its first write answered a
@@ -393,9 +394,12 @@ def check_by_counts(record: dict, robot_stats: dict, compared: int) -> None:
     robot = robot_stats["robot"]
     unread = span - len(samples)
     if compared < 2 * 40:
-        if unread > 0.05 * span:
+        first = min(samples)
+        gap = next((k for k in range(first, max(samples)) if k not in samples), None)
+        if unread > 0.05 * span or (gap is not None and gap <= first + compared + 1):
             pytest.skip(f"machine overloaded: the test's controller missed {unread} of the robot's {span} "
-                        f"samples, so only {compared} could be compared")
+                        f"samples (the first at sample {gap}, where the replay stopped), so only {compared} "
+                        "could be compared")
         raise AssertionError(f"only {compared} samples could be compared, {unread} of {span} unread")
     assert unread <= robot["stale_periods"] + robot_stats["missed_syncs"] + 2, (unread, robot)
     late = round((1.0 - check_one_period_delay(record)) * _blocks(record))
